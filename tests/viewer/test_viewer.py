@@ -6,7 +6,7 @@ steps an environment over HTTP and checks through the page's own state (``window
 that the bodies, target and muscles are drawn and that the plots grow; then the same with a
 token, and the replay of an episode file. Screenshots go to ``$ARTISYNTH_ARTIFACTS`` (default
 ``out/test-artifacts/``); with ``ARTISYNTH_UPDATE_DOCS=1`` the live one also replaces the
-README's ``docs/img/viewer.png``.
+picture of docs/viewer.md, ``docs/img/viewer.png``.
 
 Needs: ``pip install -r tests/requirements.txt`` (Playwright) and ``apt-get install chromium``;
 skipped with a message otherwise.

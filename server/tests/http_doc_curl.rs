@@ -1,18 +1,18 @@
-//! The README's "A curl session", run as written against the real binary on a free port.
+//! The curl session of docs/http.md ("A curl session"), run as written against the real binary on a free port.
 
 use std::io::Read;
 use std::net::TcpListener;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-const README: &str = include_str!("../../README.md");
+const DOC: &str = include_str!("../../docs/http.md");
 
 /// The `sh` code blocks of the section `## A curl session`.
 fn session_blocks() -> Vec<String> {
-    let start = README
+    let start = DOC
         .find("\n## A curl session")
-        .expect("README has a section `## A curl session`");
-    let rest = &README[start + 1..];
+        .expect("docs/http.md has a section `## A curl session`");
+    let rest = &DOC[start + 1..];
     let end = rest[3..].find("\n## ").map(|i| i + 3).unwrap_or(rest.len());
     let section = &rest[..end];
     let mut blocks = Vec::new();
@@ -45,7 +45,7 @@ fn wait_healthy(port: u16) {
 }
 
 #[test]
-fn the_readme_curl_session_runs_as_written() {
+fn the_documented_curl_session_runs_as_written() {
     let blocks = session_blocks();
     assert!(blocks.len() >= 2, "a start block and a session block");
     // The start command, run with the binary cargo built for this test.
