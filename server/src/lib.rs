@@ -12,6 +12,7 @@
 #![warn(missing_docs)]
 
 pub mod auth;
+pub mod body;
 pub mod catalog;
 pub mod codec;
 pub mod config;
@@ -61,7 +62,9 @@ pub fn app(state: AppState) -> Router {
 }
 
 /// The middleware stack (outermost first): tracing, metrics, problem+json for every error,
-/// panic catching, the request timeout, authentication, the body limit.
+/// panic catching, the request timeout, reading the whole body ([`body::read_whole_body`], so
+/// that no answer leaves a body unread and the connection stays usable), authentication, the
+/// body limit.
 pub fn with_layers(router: Router, state: AppState) -> Router {
     let limit = state.settings().body_limit;
     router
@@ -71,6 +74,10 @@ pub fn with_layers(router: Router, state: AppState) -> Router {
         .layer(middleware::from_fn_with_state(
             state.clone(),
             auth::require_token,
+        ))
+        .layer(middleware::from_fn_with_state(
+            BodyLimit(limit),
+            body::read_whole_body,
         ))
         .layer(TimeoutLayer::with_status_code(
             StatusCode::SERVICE_UNAVAILABLE,
@@ -106,6 +113,7 @@ fn panic_response(panic: Box<dyn std::any::Any + Send + 'static>) -> Response {
 /// Middleware: an error response that a layer or axum itself produced in another format (413
 /// from the body limit, 405, 503 from the timeout, ...) is rewritten as problem+json.
 async fn as_problem(State(state): State<AppState>, req: Request, next: Next) -> Response {
+    let version = req.version();
     let response = next.run(req).await;
     let status = response.status();
     if !(status.is_client_error() || status.is_server_error()) {
@@ -139,6 +147,14 @@ async fn as_problem(State(state): State<AppState>, req: Request, next: Next) -> 
         },
     };
     let mut rewritten = error.into_response();
+    if status == StatusCode::SERVICE_UNAVAILABLE && version < axum::http::Version::HTTP_2 {
+        // The timeout may have cut the request off before its body was read: the connection
+        // cannot be reused, and the client is told so.
+        rewritten.headers_mut().insert(
+            header::CONNECTION,
+            axum::http::HeaderValue::from_static("close"),
+        );
+    }
     if let Some(allow) = response.headers().get(header::ALLOW) {
         rewritten.headers_mut().insert(header::ALLOW, allow.clone());
     }
