@@ -23,7 +23,10 @@ info:
     may have its own environment limit (429, like the server's `--max-envs`).
 
     Limits (`docs/operations.md`): request bodies over `--body-limit` are 413; a request that
-    takes longer than `--request-timeout` is 503; an environment unused for `--idle-timeout`
+    takes longer than `--request-timeout` is 503; a method a path does not take is 405 with
+    `Allow`. Every request's body is read to its end before the route runs (a route that takes
+    no body ignores it), so an HTTP/1.1 connection stays usable after every answer; an answer
+    after which it does not (413, a body that could not be read, 503) says `connection: close`. an environment unused for `--idle-timeout`
     seconds is removed (a later call on its id is 404 saying it expired). A panic in an
     environment's code ends its episode like a divergence (`truncated`, `info.diverged`,
     `info.divergence: internal_error`); a reset recovers it.
@@ -64,6 +67,8 @@ paths:
                   status: { const: ok }
                   version: { type: string }
                   envs: { type: integer, minimum: 0 }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
   /openapi.yaml:
     get:
       tags: [service]
@@ -74,6 +79,8 @@ paths:
           content:
             application/yaml: {}
         "401": { $ref: "#/components/responses/Unauthorized" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
   /metrics:
     get:
       tags: [service]
@@ -91,6 +98,8 @@ paths:
           content:
             text/plain: {}
         "401": { $ref: "#/components/responses/Unauthorized" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
 
   /models:
     get:
@@ -109,6 +118,8 @@ paths:
                     type: array
                     items: { $ref: "#/components/schemas/ModelSummary" }
         "401": { $ref: "#/components/responses/Unauthorized" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
   /models/{name}:
     get:
       tags: [models]
@@ -126,6 +137,8 @@ paths:
               schema: { $ref: "#/components/schemas/ModelDetail" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
 
   /envs:
     post:
@@ -161,8 +174,10 @@ paths:
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
         "413": { $ref: "#/components/responses/TooLarge" }
+        "415": { $ref: "#/components/responses/UnsupportedMediaType" }
         "422": { $ref: "#/components/responses/Invalid" }
         "429": { $ref: "#/components/responses/TooManyEnvs" }
+        "503": { $ref: "#/components/responses/Timeout" }
     get:
       tags: [envs]
       summary: Every live environment of the caller's token (every one without authentication).
@@ -179,6 +194,8 @@ paths:
                     type: array
                     items: { $ref: "#/components/schemas/EnvSummary" }
         "401": { $ref: "#/components/responses/Unauthorized" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
   /envs/{id}:
     parameters:
       - $ref: "#/components/parameters/EnvId"
@@ -199,6 +216,8 @@ paths:
                       config: { $ref: "#/components/schemas/EnvConfig" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
     delete:
       tags: [envs]
       summary: Delete the environment (a later call on its id is 404).
@@ -206,6 +225,8 @@ paths:
         "204": { description: Deleted. }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
   /envs/{id}/spaces:
     parameters:
       - $ref: "#/components/parameters/EnvId"
@@ -225,6 +246,8 @@ paths:
                   action_space: { $ref: "#/components/schemas/BoxSpace" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
   /envs/{id}/reset:
     parameters:
       - $ref: "#/components/parameters/EnvId"
@@ -266,7 +289,10 @@ paths:
         "400": { $ref: "#/components/responses/Malformed" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "415": { $ref: "#/components/responses/UnsupportedMediaType" }
         "422": { $ref: "#/components/responses/Invalid" }
+        "503": { $ref: "#/components/responses/Timeout" }
   /envs/{id}/step:
     parameters:
       - $ref: "#/components/parameters/EnvId"
@@ -306,7 +332,9 @@ paths:
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
         "413": { $ref: "#/components/responses/TooLarge" }
+        "415": { $ref: "#/components/responses/UnsupportedMediaType" }
         "422": { $ref: "#/components/responses/Invalid" }
+        "503": { $ref: "#/components/responses/Timeout" }
   /envs/{id}/track:
     parameters:
       - $ref: "#/components/parameters/EnvId"
@@ -336,7 +364,9 @@ paths:
                   objective: { type: number }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "413": { $ref: "#/components/responses/TooLarge" }
         "422": { $ref: "#/components/responses/Invalid" }
+        "503": { $ref: "#/components/responses/Timeout" }
   /envs/{id}/hold:
     parameters:
       - $ref: "#/components/parameters/EnvId"
@@ -373,7 +403,9 @@ paths:
                     items: { type: number, minimum: 0, maximum: 1 }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "413": { $ref: "#/components/responses/TooLarge" }
         "422": { $ref: "#/components/responses/Invalid" }
+        "503": { $ref: "#/components/responses/Timeout" }
   /envs/{id}/state:
     parameters:
       - $ref: "#/components/parameters/EnvId"
@@ -388,6 +420,8 @@ paths:
               schema: { $ref: "#/components/schemas/StateSnapshot" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
     put:
       tags: [envs]
       summary: Set dynamic bodies' poses and velocities (and optionally activations).
@@ -410,7 +444,10 @@ paths:
         "400": { $ref: "#/components/responses/Malformed" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "415": { $ref: "#/components/responses/UnsupportedMediaType" }
         "422": { $ref: "#/components/responses/Invalid" }
+        "503": { $ref: "#/components/responses/Timeout" }
 
   /batch/step:
     post:
@@ -456,6 +493,7 @@ paths:
         "413": { $ref: "#/components/responses/TooLarge" }
         "415": { $ref: "#/components/responses/UnsupportedMediaType" }
         "422": { $ref: "#/components/responses/Invalid" }
+        "503": { $ref: "#/components/responses/Timeout" }
   /batch/reset:
     post:
       tags: [batch]
@@ -491,7 +529,10 @@ paths:
         "400": { $ref: "#/components/responses/Malformed" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "415": { $ref: "#/components/responses/UnsupportedMediaType" }
         "422": { $ref: "#/components/responses/Invalid" }
+        "503": { $ref: "#/components/responses/Timeout" }
 
   /envs/{id}/events:
     parameters:
@@ -551,6 +592,8 @@ paths:
         "400": { $ref: "#/components/responses/Malformed" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
   /viewer:
     get:
       tags: [viewer]
@@ -574,6 +617,26 @@ paths:
           description: The page.
           content:
             text/html: {}
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
+  /viewer/:
+    get:
+      tags: [viewer]
+      summary: The viewer page, the same as `/viewer` (no token needed).
+      security: []
+      parameters:
+        - name: env
+          in: query
+          required: false
+          description: The environment to show first.
+          schema: { type: integer }
+      responses:
+        "200":
+          description: The page.
+          content:
+            text/html: {}
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
   /viewer/{file}:
     get:
       tags: [viewer]
@@ -588,6 +651,8 @@ paths:
         "200":
           description: The file, with its content type.
         "404": { $ref: "#/components/responses/NotFound" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "503": { $ref: "#/components/responses/Timeout" }
 
 components:
   securitySchemes:
@@ -622,12 +687,12 @@ components:
         application/problem+json:
           schema: { $ref: "#/components/schemas/Problem" }
     TooLarge:
-      description: "Body over `--body-limit`. `urn:artisynth:problem:payload-too-large`."
+      description: "Body over `--body-limit` (on every route: every body is read before the route runs). `urn:artisynth:problem:payload-too-large`; announces `connection: close`."
       content:
         application/problem+json:
           schema: { $ref: "#/components/schemas/Problem" }
     UnsupportedMediaType:
-      description: "`urn:artisynth:problem:unsupported-media-type`."
+      description: "A body in a media type the route does not read (JSON routes read `application/json`, `+json` types, or a body without a content type). `urn:artisynth:problem:unsupported-media-type`."
       content:
         application/problem+json:
           schema: { $ref: "#/components/schemas/Problem" }
@@ -638,6 +703,11 @@ components:
           schema: { $ref: "#/components/schemas/Problem" }
     TooManyEnvs:
       description: "Over `--max-envs`, or over the token's own limit (tokens file). `urn:artisynth:problem:too-many-environments`."
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    Timeout:
+      description: "The request (its body included) took longer than `--request-timeout`. `urn:artisynth:problem:http-error`; announces `connection: close`."
       content:
         application/problem+json:
           schema: { $ref: "#/components/schemas/Problem" }

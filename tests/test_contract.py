@@ -19,7 +19,7 @@ import pytest
 from artisynth_rl import launch_server
 
 TOKEN = "contract-test-token"
-CHECKS = "not_a_server_error,status_code_conformance,response_schema_conformance"
+CHECKS = "not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance"
 
 
 def _schemathesis() -> list[str]:

@@ -45,7 +45,8 @@ pub async fn read_whole_body(
         Ok(b) => b,
         Err(e) => return closing(e, version),
     };
-    next.run(Request::from_parts(parts, Body::from(bytes))).await
+    next.run(Request::from_parts(parts, Body::from(bytes)))
+        .await
 }
 
 /// The body's bytes, at most `limit` of them (a single chunk is passed on without a copy).
