@@ -6,7 +6,7 @@ use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sim::fdat::qp::{solve_dense, solve_low_rank, LowRankHessian, LowRankWeight, QpOptions};
+use sim::qp::{solve_dense, solve_low_rank, LowRankHessian, LowRankWeight, QpOptions};
 
 const M: usize = 15;
 const N: usize = 210;
@@ -52,13 +52,13 @@ fn bench(c: &mut Criterion) {
     let next_cold = solve_low_rank(&d, &a2, w, &g2, &lo, &hi, &opts, None).expect("solvable");
     let next_warm =
         solve_low_rank(&d, &a2, w, &g2, &lo, &hi, &opts, Some(&cold.active)).expect("solvable");
-    let count = |s: sim::fdat::qp::VarState| cold.active.iter().filter(|v| **v == s).count();
+    let count = |s: sim::qp::VarState| cold.active.iter().filter(|v| **v == s).count();
     eprintln!(
         "free {}, lower {}, upper {}; iterations: cold {}, same-problem warm {}, \
          next-step cold {}, next-step warm {}",
-        count(sim::fdat::qp::VarState::Free),
-        count(sim::fdat::qp::VarState::AtLower),
-        count(sim::fdat::qp::VarState::AtUpper),
+        count(sim::qp::VarState::Free),
+        count(sim::qp::VarState::AtLower),
+        count(sim::qp::VarState::AtUpper),
         cold.iterations,
         solve_low_rank(&d, &a, w, &g, &lo, &hi, &opts, Some(&cold.active))
             .expect("solvable")

@@ -8,7 +8,8 @@
 //! - [`step`]: one linearly implicit (backward Euler) step with the spring and muscle Jacobians;
 //! - `env`: the reinforcement-learning task (targets, reward, observation, action modes);
 //! - `fdat`: the forward-dynamics assisted tracking baseline;
-//! - `statics`: whether the muscles can hold a posture at rest at all.
+//! - `statics`: whether the muscles can hold a posture at rest at all;
+//! - `qp`: the exact box-constrained QP solver of FDAT and statics (dense kernels in `linalg`).
 //!
 //! Conventions: SI units; world frame = the fixed sacrum frame (x anterior, y superior, z to the
 //! right); quaternions (w, x, y, z); a positive rotation about +z is extension.
@@ -40,6 +41,7 @@ pub mod muscle;
 pub mod params;
 pub mod passive;
 pub mod path;
+pub mod qp;
 pub mod statics;
 pub mod wrap;
 

@@ -1,5 +1,11 @@
-//! In-place dense LU factorization with partial pivoting for the small (6 to 30 unknowns)
-//! linear systems of the implicit step; no allocation, so `step` allocates nothing.
+//! Small dense kernels on flat slices; none allocates, so `step` and the QP solves allocate
+//! nothing here.
+//!
+//! - [`lu_factor`], [`lu_solve`]: LU with partial pivoting (row-major) for the small (6 to 30
+//!   unknowns) linear systems of the implicit step;
+//! - [`cholesky_in_place`], [`cholesky_solve`]: Cholesky (column-major, lower triangle) for the
+//!   positive definite systems of [`crate::qp`];
+//! - [`dot`], [`axpy`]: the vector kernels of [`crate::qp`], with a fixed summation order.
 
 /// Factor the row-major `n x n` matrix `a` in place (L unit-lower, U upper) and record the row
 /// pivots. Returns false when the matrix is singular or not finite.
@@ -62,6 +68,93 @@ pub fn lu_solve(lu: &[f64], n: usize, piv: &[usize], b: &mut [f64]) {
     }
 }
 
+/// Dot product with four accumulators (vectorizes; fixed summation order).
+#[inline]
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0_f64; 4];
+    let mut ca = a.chunks_exact(4);
+    let mut cb = b.chunks_exact(4);
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        acc[0] += x[0] * y[0];
+        acc[1] += x[1] * y[1];
+        acc[2] += x[2] * y[2];
+        acc[3] += x[3] * y[3];
+    }
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// `y += alpha x`.
+#[inline]
+pub fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+    for (yi, &xi) in y.iter_mut().zip(x) {
+        *yi += alpha * xi;
+    }
+}
+
+/// In-place Cholesky factorization `A = L Lᵀ` of the `k × k` column-major matrix `a`, reading
+/// and overwriting its lower triangle. Returns `false` when a pivot is not positive (beyond
+/// round-off relative to the original diagonal), i.e. `A` is not numerically positive definite.
+pub fn cholesky_in_place(a: &mut [f64], k: usize) -> bool {
+    let rel_floor = (k as f64).max(16.0) * f64::EPSILON;
+    for j in 0..k {
+        // Original diagonal = current pivot + squares already subtracted (row j of L).
+        let subtracted: f64 = (0..j).map(|p| a[p * k + j] * a[p * k + j]).sum();
+        let (left, right) = a.split_at_mut((j + 1) * k);
+        let colj = &mut left[j * k..];
+        let pivot = colj[j];
+        if !(pivot.is_finite() && pivot > rel_floor * (pivot + subtracted)) {
+            return false;
+        }
+        let ljj = pivot.sqrt();
+        colj[j] = ljj;
+        let inv = 1.0 / ljj;
+        for v in &mut colj[j + 1..] {
+            *v *= inv;
+        }
+        for c in (j + 1)..k {
+            let f = colj[c];
+            if f != 0.0 {
+                let colc = &mut right[(c - j - 1) * k..(c - j) * k];
+                for (x, &l) in colc[c..].iter_mut().zip(&colj[c..]) {
+                    *x -= l * f;
+                }
+            }
+        }
+    }
+    true
+}
+
+/// Solve `L Lᵀ x = b` in place with the factor from [`cholesky_in_place`].
+pub fn cholesky_solve(l: &[f64], k: usize, x: &mut [f64]) {
+    for j in 0..k {
+        let col = &l[j * k..(j + 1) * k];
+        let xj = x[j] / col[j];
+        x[j] = xj;
+        if xj != 0.0 {
+            for (xi, &lij) in x[j + 1..].iter_mut().zip(&col[j + 1..]) {
+                *xi -= lij * xj;
+            }
+        }
+    }
+    for j in (0..k).rev() {
+        let col = &l[j * k..(j + 1) * k];
+        let dot: f64 = x[j + 1..]
+            .iter()
+            .zip(&col[j + 1..])
+            .map(|(a, b)| a * b)
+            .sum();
+        x[j] = (x[j] - dot) / col[j];
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -93,5 +186,48 @@ mod tests {
         assert!(!lu_factor(&mut a, 2, &mut piv));
         let mut nan = [f64::NAN, 0.0, 0.0, 1.0];
         assert!(!lu_factor(&mut nan, 2, &mut piv));
+    }
+
+    #[test]
+    fn cholesky_solves_a_positive_definite_system() {
+        // Column-major 3 x 3 SPD matrix; only the lower triangle is read.
+        let k = 3;
+        let a0 = [4.0, 2.0, -1.0, 2.0, 5.0, 0.5, -1.0, 0.5, 3.0];
+        let x = [0.5, -1.25, 2.0];
+        let mut b = [0.0; 3];
+        for i in 0..k {
+            for j in 0..k {
+                b[i] += a0[j * k + i] * x[j];
+            }
+        }
+        let mut l = a0;
+        assert!(cholesky_in_place(&mut l, k));
+        cholesky_solve(&l, k, &mut b);
+        for i in 0..k {
+            assert!((b[i] - x[i]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn cholesky_rejects_indefinite_and_singular() {
+        let mut indefinite = [1.0, 2.0, 2.0, 1.0];
+        assert!(!cholesky_in_place(&mut indefinite, 2));
+        let mut singular = [1.0, 1.0, 1.0, 1.0];
+        assert!(!cholesky_in_place(&mut singular, 2));
+        let mut nan = [f64::NAN, 0.0, 0.0, 1.0];
+        assert!(!cholesky_in_place(&mut nan, 2));
+    }
+
+    #[test]
+    fn dot_and_axpy() {
+        let a: Vec<f64> = (1..=7).map(f64::from).collect();
+        let b: Vec<f64> = (1..=7).map(|v| 0.5 * f64::from(v)).collect();
+        let expect: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+        assert_eq!(dot(&a, &b), expect);
+        // Unequal lengths: the shorter one.
+        assert_eq!(dot(&a[..3], &b), 7.0);
+        let mut y = b.clone();
+        axpy(-0.5, &a, &mut y);
+        assert!(y.iter().all(|v| *v == 0.0));
     }
 }

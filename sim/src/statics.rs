@@ -6,7 +6,7 @@
 //! that spring, plus the spring's own moment, must vanish. That is three equations per spring,
 //! linear in the activations (muscle forces at zero speed are `a gain + passive`). [`hold`]
 //! solves the box QP `min ||m0 + G a||^2` over `0 <= a <= 1` with the exact solver of
-//! [`crate::fdat::qp`]; a residual above zero proves that no controller can keep the bodies in
+//! [`crate::qp`]; a residual above zero proves that no controller can keep the bodies in
 //! that posture, whatever it does.
 //!
 //! The translational spring deflections are taken as zero ([`place_on_springs`]); at the spine's
@@ -15,10 +15,10 @@
 
 use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
 
-use crate::fdat::qp::{solve_dense, QpError, QpOptions};
 use crate::kinematics::Pose;
 use crate::model::{BodyId, Model, SpringId};
 use crate::passive::{add_gravity, add_loads, add_spring_elastic};
+use crate::qp::{solve_dense, QpError, QpOptions};
 use crate::Data;
 
 /// The best static balance of a posture.

@@ -22,9 +22,9 @@ use std::time::Instant;
 use nalgebra::{DMatrix, DVector, UnitQuaternion};
 
 use super::linearize::{linearize, Linearization, LinearizeScratch};
-use super::qp::{solve_low_rank, LowRankWeight, QpOptions, VarState};
 use crate::data::Data;
 use crate::model::{BodyId, Model};
+use crate::qp::{solve_low_rank, LowRankWeight, QpOptions, VarState};
 use crate::SimParams;
 
 /// FDAT weights and time constant.

@@ -3,11 +3,14 @@
 //! (see REFERENCE.md section 6).
 //!
 //! - [`linearize`]: `u1(e) = u_base + Hv e` through the implicit step, activation included;
-//! - [`qp`]: exact solver for the box-constrained convex QP, dense and diagonal-plus-low-rank;
+//! - the QP itself is solved by [`crate::qp`] (exact, dense and diagonal-plus-low-rank), which
+//!   statics shares;
 //! - [`controller`]: target velocities, the QP, warm starts.
 
 pub mod controller;
 pub mod linearize;
-pub mod qp;
+
+/// The QP solver's former path, `sim::fdat::qp`: an alias of [`crate::qp`].
+pub use crate::qp;
 
 pub use controller::{FdatError, FdatSettings, TrackResult, Tracker};
