@@ -149,7 +149,7 @@ paths:
             application/json:
               schema:
                 type: object
-                required: [id, model, config, observation_space, action_space, action_names]
+                required: [id, model, config, observation_space, action_space, action_names, action_of]
                 properties:
                   id: { $ref: "#/components/schemas/EnvId" }
                   model: { type: string }
@@ -157,6 +157,7 @@ paths:
                   observation_space: { $ref: "#/components/schemas/BoxSpace" }
                   action_space: { $ref: "#/components/schemas/BoxSpace" }
                   action_names: { type: array, items: { type: string } }
+                  action_of: { $ref: "#/components/schemas/ActionOf" }
         "400": { $ref: "#/components/responses/Malformed" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
@@ -219,10 +220,12 @@ paths:
             application/json:
               schema:
                 type: object
-                required: [observation_space, action_space]
+                required: [observation_space, action_space, action_names, action_of]
                 properties:
                   observation_space: { $ref: "#/components/schemas/BoxSpace" }
                   action_space: { $ref: "#/components/schemas/BoxSpace" }
+                  action_names: { type: array, items: { type: string } }
+                  action_of: { $ref: "#/components/schemas/ActionOf" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
   /envs/{id}/reset:
@@ -672,6 +675,13 @@ components:
         dtype: { const: float32 }
         low: { type: array, items: { type: number } }
         high: { type: array, items: { type: number } }
+    ActionOf:
+      type: array
+      items: { type: integer, minimum: 0 }
+      description: |
+        For each fascicle (muscle, in the model's order), the index of the action element that
+        drives it: `[0, 1, ..., n-1]` in `muscles` mode, the fascicle's `GROUP_side` element in
+        `groups` mode. The excitations applied are `clip(action)[action_of]`.
     EnvConfig:
       type: object
       additionalProperties: false

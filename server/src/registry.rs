@@ -68,6 +68,8 @@ pub struct Slot {
     pub action_space: BoxSpace,
     /// Names of the action elements (muscles, or `GROUP_side`).
     pub action_names: Vec<String>,
+    /// For each fascicle, the action element that drives it ([`sim::env::Env::action_of`]).
+    pub action_of: Vec<usize>,
     /// Who created it (and alone may use it).
     pub owner: Caller,
     env: Mutex<Env>,
@@ -433,6 +435,7 @@ impl Registry {
             observation_space: env.observation_space().clone(),
             action_space: env.action_space().clone(),
             action_names: env.action_names().to_vec(),
+            action_of: env.action_of().to_vec(),
             owner: caller,
             env: Mutex::new(env),
             fault: parking_lot::Mutex::new(None),

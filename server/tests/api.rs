@@ -248,6 +248,37 @@ async fn list_get_spaces_delete() {
         .json();
     assert_eq!(s["action_space"]["shape"], json!([210]));
     assert!(s["observation_space"]["shape"][0].as_u64().is_some());
+    // muscles mode: fascicle j is driven by action j.
+    let of: Vec<u64> = s["action_of"]
+        .as_array()
+        .expect("action_of")
+        .iter()
+        .filter_map(Value::as_u64)
+        .collect();
+    assert_eq!(of, (0..210).collect::<Vec<u64>>());
+    assert_eq!(s["action_names"].as_array().map(Vec::len), Some(210));
+
+    // groups mode: every fascicle is driven by the element named after its group and side.
+    let g = create(&app, json!({"config": {"action": "groups"}})).await;
+    let sg = call(&app, "GET", &format!("/envs/{g}/spaces"), None)
+        .await
+        .ok()
+        .json();
+    let names = sg["action_names"].as_array().expect("action_names");
+    let of = sg["action_of"].as_array().expect("action_of");
+    assert_eq!(of.len(), 210);
+    assert_eq!(sg["action_space"]["shape"], json!([names.len()]));
+    let model = call(&app, "GET", "/models/lumbar-spine", None)
+        .await
+        .ok()
+        .json();
+    for (m, a) in model["muscles"].as_array().expect("muscles").iter().zip(of) {
+        let side = &m["side"].as_str().expect("side")[..1];
+        let want = format!("{}_{side}", m["group"].as_str().expect("group"));
+        let i = a.as_u64().expect("index") as usize;
+        assert_eq!(names[i], want.as_str(), "{}", m["name"]);
+    }
+    call(&app, "DELETE", &format!("/envs/{g}"), None).await;
 
     let r = call(&app, "DELETE", &format!("/envs/{a}"), None).await;
     assert_eq!(r.status, StatusCode::NO_CONTENT);

@@ -59,6 +59,8 @@ pub struct Created<'a> {
     pub action_space: &'a BoxSpace,
     /// Names of the action elements.
     pub action_names: &'a [String],
+    /// For each fascicle, the index of the action element that drives it.
+    pub action_of: &'a [usize],
 }
 
 impl<'a> From<&'a Slot> for Created<'a> {
@@ -70,6 +72,7 @@ impl<'a> From<&'a Slot> for Created<'a> {
             observation_space: &s.observation_space,
             action_space: &s.action_space,
             action_names: &s.action_names,
+            action_of: &s.action_of,
         }
     }
 }
@@ -81,6 +84,10 @@ pub struct Spaces<'a> {
     pub observation_space: &'a BoxSpace,
     /// Action space.
     pub action_space: &'a BoxSpace,
+    /// Names of the action elements.
+    pub action_names: &'a [String],
+    /// For each fascicle, the index of the action element that drives it.
+    pub action_of: &'a [usize],
 }
 
 /// `GET /envs/{id}` response.
@@ -263,6 +270,8 @@ async fn spaces(
     Ok(Json(Spaces {
         observation_space: &slot.observation_space,
         action_space: &slot.action_space,
+        action_names: &slot.action_names,
+        action_of: &slot.action_of,
     })
     .into_response())
 }

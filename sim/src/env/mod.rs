@@ -367,6 +367,11 @@ impl Env {
     pub fn action_names(&self) -> &[String] {
         &self.action_names
     }
+    /// For each fascicle (in model order), the index of the action element that drives it:
+    /// the identity in `muscles` mode, the fascicle's `GROUP_side` element in `groups` mode.
+    pub fn action_of(&self) -> &[usize] {
+        &self.action_of
+    }
     /// Steps taken in the current episode.
     pub fn episode_steps(&self) -> u32 {
         self.episode_steps
