@@ -73,6 +73,7 @@ class ArtiSynthBase(gym.Env[Obs, Act]):
         model: The server model name.
         config: The effective configuration the server reports.
         action_names: Names of the action elements (muscles, or ``GROUP_side``), if reported.
+        action_of: For each fascicle, the index of the action element that drives it, if reported.
         excitation_space: The server's action space (excitations, [0, 1]).
         observation_space: The server's observation space (float32 Box).
         action_space: ``excitation_space``, or [-1, 1] with ``symmetric_actions``.
@@ -118,6 +119,7 @@ class ArtiSynthBase(gym.Env[Obs, Act]):
         self.model: str = str(created.get("model", model or ""))
         self.config: dict[str, Any] = dict(created.get("config") or {})
         self.action_names: list[str] = [str(x) for x in created.get("action_names") or []]
+        self.action_of: list[int] = [int(x) for x in created.get("action_of") or []]
         try:
             self.observation_space = box_from_spec(created["observation_space"], "observation_space")
             self.excitation_space = box_from_spec(created["action_space"], "action_space")

@@ -34,9 +34,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from numpy.typing import NDArray
 
 from ._http import HttpClient
+from .agent import Agent
+from .evaluate import FDAT_RECOMMENDED, evaluate_policy
 from .policy import RunningMeanStd, command_line, fetch_model, save_policy_file
 from .server import server_urls
 from .vector import ArtiSynthVectorEnv
@@ -51,8 +54,10 @@ __all__ = [
     "run_cli",
 ]
 
-#: FDAT as the expert: the project's recommended tracking settings (``evaluate.FDAT_RECOMMENDED``).
-FDAT_EXPERT: dict[str, Any] = {"tau": 0.05, "w_d": 1e-3, "w_r": 1e-4}
+#: FDAT as the expert: the ``fdat`` part of the project's one set of tracking settings,
+#: :data:`artisynth_rl.evaluate.FDAT_RECOMMENDED` (the same object; its force scale is
+#: ``--force-scale``'s default).
+FDAT_EXPERT: dict[str, Any] = FDAT_RECOMMENDED["fdat"]
 
 #: CSV columns, one row per DAgger iteration.
 CSV_FIELDS = (
@@ -81,7 +86,7 @@ class ImitateArgs:
     iterations: int = 30
     episode_steps: int = 100
     beta_decay: float = 0.5
-    force_scale: float = 100.0 / 46.6
+    force_scale: float = float(FDAT_RECOMMENDED["force_scale"])
     observation: str = "full"
     actor_hidden: tuple[int, ...] = (256, 256)
     epochs: int = 4
@@ -118,8 +123,6 @@ def fit_actor(
     generator: Any,
 ) -> float:
     """Fit ``actor`` (a torch module) to ``labels`` by mean squared error; returns the last epoch's mean loss."""
-    import torch
-
     x = torch.as_tensor(inputs)
     y = torch.as_tensor(labels)
     n = x.shape[0]
@@ -187,10 +190,6 @@ class _Expert:
 
 def imitate(args: ImitateArgs, log: Callable[[str], None] | None = None) -> Path:
     """Run DAgger with FDAT as the expert on the lumbar spine; returns the policy file's path."""
-    import torch
-
-    from .ppo import Agent, evaluate_policy
-
     say = log or (lambda s: print(s, file=sys.stderr, flush=True))
     if args.observation not in ("paper", "full"):
         raise ValueError(f"observation must be paper or full, got {args.observation!r}")
@@ -213,7 +212,7 @@ def imitate(args: ImitateArgs, log: Callable[[str], None] | None = None) -> Path
         "max_steps": args.episode_steps,
         "terminate_on_success": False,
         "force_scale": args.force_scale,
-        "fdat": dict(FDAT_EXPERT),
+        "fdat": dict(FDAT_RECOMMENDED["fdat"]),
     }
     started = time.perf_counter()
     with server_urls(args.server_url, args.num_servers) as urls:

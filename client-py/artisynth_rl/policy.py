@@ -18,6 +18,9 @@ A policy file is a ``torch.save`` of a plain dict (it loads with ``torch.load(we
       "train_state": {...} | absent,          # checkpoints only: optimizer, counters, RNG states
     }
 
+:func:`policy_metadata` gives everything of that dict but the weights and statistics, from the
+training arguments and the vector env trained on.
+
 ``config`` is the effective environment configuration the server reported when training began,
 so an evaluation env built from :meth:`Policy.env_kwargs` is the one trained on. The model hash
 tells whether a server still serves the same model: :func:`model_sha256` over
@@ -26,14 +29,21 @@ tells whether a server still serves the same model: :func:`model_sha256` over
 :meth:`Policy.act` takes raw observations (one or a batch), normalizes them with the saved
 statistics, runs the actor and returns **excitations** in the server's action space ([0, 1]),
 whatever action mapping training used: give them to an env made without ``symmetric_actions``.
+
+This module imports without torch (:class:`RunningMeanStd`, the model hash, :func:`policy_metadata`),
+so that the plain client and FDAT-only evaluation need none; saving and loading a file and
+:class:`Policy` import torch (and :mod:`artisynth_rl.agent`) when called.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
-from collections.abc import Mapping
+import shlex
+import sys
+from collections.abc import Mapping, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -41,8 +51,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import __version__
+from ._http import HttpClient
+from .vector import ArtiSynthVectorEnv
+
 if TYPE_CHECKING:
-    from .ppo import Agent
+    from .agent import Agent
 
 __all__ = [
     "FORMAT",
@@ -55,6 +69,7 @@ __all__ = [
     "fetch_model",
     "load_policy_file",
     "model_sha256",
+    "policy_metadata",
     "save_policy_file",
 ]
 
@@ -142,8 +157,6 @@ def model_sha256(detail: Any) -> str:
 
 def fetch_model(base_url: str, name: str, token: str | None = None) -> tuple[dict[str, Any], str]:
     """``GET /models/{name}`` from a server, and its :func:`model_sha256`."""
-    from ._http import HttpClient
-
     with HttpClient(base_url, token=token) as client:
         detail: dict[str, Any] = client.call("GET", f"/models/{name}")
     return detail, model_sha256(detail)
@@ -152,13 +165,52 @@ def fetch_model(base_url: str, name: str, token: str | None = None) -> tuple[dic
 def command_line() -> str:
     """The command that started this process, as one shell-quoted line (what policy and result
     files record); ``python -m artisynth_rl.cli`` is written as ``artisynth-rl``."""
-    import shlex
-    import sys
-
     prog = Path(sys.argv[0]).name if sys.argv else "artisynth-rl"
     if prog in ("cli.py", "__main__.py", "-m", "-c", ""):
         prog = "artisynth-rl"
     return shlex.join([prog, *sys.argv[1:]])
+
+
+def policy_metadata(args: Any, envs: ArtiSynthVectorEnv, urls: Sequence[str], algo: str) -> dict[str, Any]:
+    """Everything of a policy file but the weights and statistics.
+
+    Args:
+        args: The training arguments (an :class:`artisynth_rl.ppo.Args`: a dataclass with
+            ``env_id``, ``observation``, ``action``, ``symmetric_actions``, ``actor_hidden``,
+            ``critic_hidden``, ``log_std_init``).
+        envs: The vector env trained on (its spaces and effective configuration).
+        urls: Servers; the model hash is fetched from the first.
+        algo: The file's ``algo`` (``ppo``, ``sb3-ppo``).
+    """
+    _, sha = fetch_model(urls[0], envs.model)
+    box = envs.single_action_space
+    exc = envs.excitation_space
+    return {
+        "algo": algo,
+        "architecture": {
+            "obs_dim": int(np.prod(envs.single_observation_space.shape)),
+            "act_dim": int(np.prod(box.shape)),
+            "actor_hidden": list(args.actor_hidden),
+            "critic_hidden": list(args.critic_hidden),
+            "activation": "tanh",
+            "log_std_init": args.log_std_init,
+        },
+        "env": {
+            "env_id": "artisynth_rl/" + args.env_id,
+            "model": envs.model,
+            "config": envs.config,
+            "observation": envs.config.get("observation", args.observation),
+            "action": envs.config.get("action", args.action),
+            "symmetric_actions": bool(args.symmetric_actions),
+            "action_low": box.low.tolist(),
+            "action_high": box.high.tolist(),
+            "excitation_low": exc.low.tolist(),
+            "excitation_high": exc.high.tolist(),
+        },
+        "model": {"name": envs.model, "sha256": sha},
+        "command": command_line(),
+        "args": dataclasses.asdict(args),
+    }
 
 
 # -- save and load ------------------------------------------------------------------------------
@@ -170,9 +222,7 @@ def save_policy_file(path: str | os.PathLike[str], data: Mapping[str, Any]) -> P
     ``data`` holds every key of the module docstring but ``format``, ``version``, ``created``
     and ``package_version``, which are added here.
     """
-    import torch
-
-    from . import __version__
+    import torch  # lazy: the module imports without torch (see the module docstring)
 
     for key in ("algo", "architecture", "state_dict", "env", "model"):
         if key not in data:
@@ -209,7 +259,7 @@ def _plain(obj: Any) -> Any:
 
 def load_policy_file(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read a policy file (``weights_only``: no code is unpickled) and check its format and version."""
-    import torch
+    import torch  # lazy: the module imports without torch
 
     data = torch.load(Path(path), map_location="cpu", weights_only=True)
     if not isinstance(data, dict) or data.get("format") != FORMAT:
@@ -227,14 +277,15 @@ class Policy:
 
     Attributes:
         data: Everything the file holds.
-        agent: The torch :class:`~artisynth_rl.ppo.Agent` (evaluation mode).
+        agent: The torch :class:`~artisynth_rl.agent.Agent` (evaluation mode).
         obs_rms: The observation statistics, or ``None`` when training did not normalize.
     """
 
     def __init__(self, data: Mapping[str, Any]) -> None:
+        # Lazy: a Policy needs torch; the rest of this module does not (the module docstring).
         import torch
 
-        from .ppo import Agent
+        from .agent import Agent
 
         self.data: dict[str, Any] = dict(data)
         arch = self.data["architecture"]
@@ -326,7 +377,7 @@ class Policy:
             deterministic: The Gaussian's mean (evaluation); otherwise a sample, drawn from the
                 policy's own generator (seed it with :meth:`seed`).
         """
-        import torch
+        import torch  # lazy: see __init__
 
         o = self.normalize(obs)
         single = o.ndim == 1

@@ -1,15 +1,21 @@
-"""PPO for ArtiSynth-RL, in one file that reads top to bottom like CleanRL's ``ppo_continuous_action.py``.
+"""PPO for ArtiSynth-RL, in one file that reads top to bottom like CleanRL's ``ppo_continuous_action.py``:
+the arguments, the loss with the paper's stabilizing trick, the loop.
 
-The arguments (a dataclass whose field docstrings are the ``--help`` text), the agent (separate
-actor and critic, a diagonal Gaussian with a learnable log-std), the rollout on the batched vector
-env, GAE, and the update with the paper's stabilizing trick (REFERENCE.md section 5):
+The arguments are a dataclass whose field docstrings are the ``--help`` text (the command line is
+:mod:`artisynth_rl.train`). The loss: for samples with a negative advantage the surrogate is
 
-    for samples with a negative advantage the surrogate is clip(r, 1 - eps, 1 + beta) A
+    clip(r, 1 - eps, 1 + beta) A
 
 instead of the standard ``min(r A, clip(r, 1 - eps, 1 + eps) A) = max(r, 1 - eps) A``, which
-falls without bound as the ratio r grows. ``--no-trick`` (or ``--standard-clip``) gives standard
-clipped PPO. (For A < 0 this is Dual-clip PPO's bound, Ye et al. 2020, with c = 1 + beta; their
-c = 3 gives the default beta = 2.)
+falls without bound as the ratio r grows (:func:`surrogate_objective`; REFERENCE.md section 5).
+``--no-trick`` (or ``--standard-clip``) gives standard clipped PPO. (For A < 0 this is Dual-clip
+PPO's bound, Ye et al. 2020, with c = 1 + beta; their c = 3 gives the default beta = 2.) The
+loop: the rollout on the batched vector env, GAE, the update.
+
+The agent (separate actor and critic, a diagonal Gaussian with a learnable log-std) is
+:mod:`artisynth_rl.agent`; the run directory and its logs :mod:`artisynth_rl.rundir`; the policy
+file and its metadata :mod:`artisynth_rl.policy`; the held-out evaluation
+:func:`artisynth_rl.evaluate.evaluate_policy` (the metrics of ``artisynth-rl evaluate``).
 
 Actions: the Gaussian samples unbounded actions; they are clipped to the policy's action Box
 before they are sent (the log-probability is that of the unclipped sample, as in CleanRL and
@@ -25,19 +31,17 @@ state.
 from __future__ import annotations
 
 import ast
-import csv
 import dataclasses
 import inspect
 import itertools
 import json
 import math
-import os
 import random
 import sys
 import textwrap
 import time
 from collections import deque
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,23 +51,48 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 from torch import nn
-from torch.distributions.normal import Normal
 
-from .policy import RunningMeanStd, command_line, fetch_model, load_policy_file, save_policy_file
+from .agent import Agent, layer_init, mlp
+from .evaluate import evaluate_policy
+from .policy import (
+    Policy,
+    RunningMeanStd,
+    load_policy_file,
+    policy_metadata,
+    save_policy_file,
+)
+from .rundir import CSV_FIELDS, RunLogger, default_run_dir, write_args
+from .server import server_urls
 from .vector import ArtiSynthVectorEnv
 
 __all__ = [
+    "CSV_FIELDS",
     "ENVS",
     "PRESETS",
     "Agent",
     "Args",
+    "default_run_dir",
+    "env_config",
     "evaluate_policy",
+    "evaluate_run",
     "field_docs",
+    "init_actor",
+    "layer_init",
+    "mlp",
+    "policy_metadata",
     "resolve_args",
+    "servers",
     "surrogate_objective",
     "train",
     "train_ppo",
 ]
+# (CSV_FIELDS, default_run_dir, layer_init, mlp, policy_metadata and evaluate_policy live in their
+# own modules now and stay importable from here.)
+
+#: The run logger under its former name (:class:`artisynth_rl.rundir.RunLogger`).
+_Logger = RunLogger
+
+# -- the arguments ------------------------------------------------------------------------------
 
 #: Gymnasium ids (without the ``artisynth_rl/`` prefix) and their server models.
 ENVS = {"LumbarSpine-v0": "lumbar-spine", "Point2Point-v0": "point2point"}
@@ -285,72 +314,33 @@ def env_config(args: Args) -> dict[str, Any]:
 @contextmanager
 def servers(args: Args) -> Iterator[list[str]]:
     """The server URLs: ``--server-url`` values, or ``--num-servers`` local servers started here."""
-    from .server import server_urls
-
     with server_urls(args.server_url, args.num_servers) as urls:
         yield urls
 
 
-# -- the agent ----------------------------------------------------------------------------------
+# -- the loss -----------------------------------------------------------------------------------
 
 
-def layer_init(layer: nn.Linear, std: float = math.sqrt(2), bias_const: float = 0.0) -> nn.Linear:
-    """Orthogonal weights, constant bias (CleanRL's initialization)."""
-    nn.init.orthogonal_(layer.weight, std)
-    nn.init.constant_(layer.bias, bias_const)
-    return layer
+def surrogate_objective(
+    ratio: torch.Tensor, advantages: torch.Tensor, clip_coef: float, beta: float | None
+) -> torch.Tensor:
+    """The per-sample PPO surrogate objective (to maximize; the policy loss is minus its mean).
 
+    Standard clipped PPO (``beta=None``): ``min(r A, clip(r, 1 - eps, 1 + eps) A)``; for A < 0
+    this is ``max(r, 1 - eps) A``, which falls without bound as r grows.
 
-def mlp(sizes: Sequence[int], out: int, out_std: float) -> nn.Sequential:
-    """tanh hidden layers of ``sizes[1:]`` after input ``sizes[0]``, then a linear output layer."""
-    layers: list[nn.Module] = []
-    for a, b in itertools.pairwise(sizes):
-        layers += [layer_init(nn.Linear(a, b)), nn.Tanh()]
-    layers.append(layer_init(nn.Linear(sizes[-1], out), std=out_std))
-    return nn.Sequential(*layers)
-
-
-class Agent(nn.Module):
-    """Separate actor and critic; a diagonal Gaussian policy with a learnable, state-independent log-std.
-
-    Args:
-        obs_dim: Observation size.
-        act_dim: Action size.
-        actor_hidden: Actor's tanh layers (paper: 32, 64, 128, 256), then a linear mean layer.
-        critic_hidden: Critic's tanh layers (paper: 64, 64), then a linear value layer.
-        log_std_init: Initial log-std (paper: -1).
+    The paper's stabilizing trick (``beta`` a number): for A < 0 use ``clip(r, 1 - eps, 1 + beta) A``
+    instead, bounded below by ``(1 + beta) A``; for A >= 0 nothing changes.
     """
+    clipped = torch.clamp(ratio, 1 - clip_coef, 1 + clip_coef)
+    objective = torch.min(ratio * advantages, clipped * advantages)
+    if beta is not None:  # the stabilizing trick: a few lines
+        bounded = torch.clamp(ratio, 1 - clip_coef, 1 + beta) * advantages
+        objective = torch.where(advantages < 0, bounded, objective)
+    return objective
 
-    def __init__(
-        self,
-        obs_dim: int,
-        act_dim: int,
-        actor_hidden: Sequence[int] = (32, 64, 128, 256),
-        critic_hidden: Sequence[int] = (64, 64),
-        log_std_init: float = -1.0,
-    ) -> None:
-        super().__init__()
-        self.critic = mlp([obs_dim, *critic_hidden], 1, out_std=1.0)
-        self.actor_mean = mlp([obs_dim, *actor_hidden], act_dim, out_std=0.01)
-        self.actor_logstd = nn.Parameter(torch.full((1, act_dim), float(log_std_init)))
 
-    def get_value(self, x: torch.Tensor) -> torch.Tensor:
-        """V(x), shape ``(N, 1)``."""
-        v: torch.Tensor = self.critic(x)
-        return v
-
-    def get_action_and_value(
-        self, x: torch.Tensor, action: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """A sampled (or the given) action, its log-probability, the entropy and V(x)."""
-        action_mean = self.actor_mean(x)
-        action_std = torch.exp(self.actor_logstd.expand_as(action_mean))
-        probs = Normal(action_mean, action_std)
-        if action is None:
-            action = probs.sample()  # type: ignore[no-untyped-call]
-        logprob = probs.log_prob(action).sum(1)  # type: ignore[no-untyped-call]
-        entropy = probs.entropy().sum(1)  # type: ignore[no-untyped-call]
-        return action, logprob, entropy, self.critic(x)
+# -- the loop -----------------------------------------------------------------------------------
 
 
 def init_actor(agent: Agent, path: str, meta: Mapping[str, Any], clip_obs: float) -> RunningMeanStd | None:
@@ -378,214 +368,6 @@ def init_actor(agent: Agent, path: str, meta: Mapping[str, Any], clip_obs: float
     return rms
 
 
-# -- the loss -----------------------------------------------------------------------------------
-
-
-def surrogate_objective(
-    ratio: torch.Tensor, advantages: torch.Tensor, clip_coef: float, beta: float | None
-) -> torch.Tensor:
-    """The per-sample PPO surrogate objective (to maximize; the policy loss is minus its mean).
-
-    Standard clipped PPO (``beta=None``): ``min(r A, clip(r, 1 - eps, 1 + eps) A)``; for A < 0
-    this is ``max(r, 1 - eps) A``, which falls without bound as r grows.
-
-    The paper's stabilizing trick (``beta`` a number): for A < 0 use ``clip(r, 1 - eps, 1 + beta) A``
-    instead, bounded below by ``(1 + beta) A``; for A >= 0 nothing changes.
-    """
-    clipped = torch.clamp(ratio, 1 - clip_coef, 1 + clip_coef)
-    objective = torch.min(ratio * advantages, clipped * advantages)
-    if beta is not None:  # the stabilizing trick: a few lines
-        bounded = torch.clamp(ratio, 1 - clip_coef, 1 + beta) * advantages
-        objective = torch.where(advantages < 0, bounded, objective)
-    return objective
-
-
-# -- evaluation ---------------------------------------------------------------------------------
-
-
-def evaluate_policy(
-    act: Any,
-    base_url: str | Sequence[str],
-    model: str,
-    config: Mapping[str, Any],
-    episodes: int = 20,
-    seed: int = 1_000_000,
-    max_steps: int = 100,
-    terminate_on_success: bool = False,
-) -> dict[str, Any]:
-    """Run ``episodes`` held-out episodes in parallel (episode i seeded ``seed + i``) and measure them.
-
-    Args:
-        act: ``act(obs) -> excitations`` for a batch (e.g. :meth:`Policy.act`).
-        base_url: Server(s).
-        model: Server model.
-        config: Environment configuration (``max_steps`` and ``terminate_on_success`` are set here).
-        episodes: Number of episodes (one environment each).
-        seed: Seed of the first episode.
-        max_steps: Episode length.
-        terminate_on_success: End an episode when it reaches the target.
-
-    Returns:
-        ``distance_mean`` (over every step of every episode), ``distance_final_mean`` and ``_std``
-        (at the last step), ``success_rate`` (episodes whose distance fell under the threshold at
-        some step), ``return_mean``, ``error_t`` (mean ||a_t - a_{t-1}||), ``error_e`` (mean
-        ||a_t||), ``distance_final`` (per episode); distances in the task unit (degrees or metres).
-    """
-    cfg = {**config, "max_steps": int(max_steps), "terminate_on_success": bool(terminate_on_success)}
-    env = ArtiSynthVectorEnv(episodes, base_url, model, cfg, seed=seed)
-    try:
-        obs, _ = env.reset(seed=seed)
-        n = episodes
-        alive = np.ones(n, dtype=bool)
-        success = np.zeros(n, dtype=bool)
-        returns = np.zeros(n)
-        final = np.full(n, np.nan)
-        dist_sum, dist_count = 0.0, 0
-        prev = np.zeros((n, env.single_action_space.shape[0]), dtype=np.float32)
-        err_t: list[float] = []
-        err_e: list[float] = []
-        for t in range(max_steps):
-            a = np.asarray(act(obs), dtype=np.float32)
-            a = np.clip(a, env.single_action_space.low, env.single_action_space.high)
-            env.step_async(a)
-            b = env.step_wait_batch()
-            d = b.step_infos["distance"]
-            live = np.flatnonzero(alive)
-            dist_sum += float(d[live].sum())
-            dist_count += live.size
-            returns[live] += b.rewards[live]
-            success[live] |= b.step_infos["success"][live]
-            if t > 0:
-                err_t.extend(np.linalg.norm(a[live] - prev[live], axis=1).tolist())
-            err_e.extend(np.linalg.norm(a[live], axis=1).tolist())
-            prev = a
-            ended = live[(b.terminated | b.truncated)[live]]
-            final[ended] = d[ended]
-            alive[ended] = False
-            obs = b.observations
-            if not alive.any():
-                break
-        final[alive] = d[alive]
-    finally:
-        env.close()
-    return {
-        "episodes": n,
-        "seed": seed,
-        "max_steps": max_steps,
-        "distance_mean": dist_sum / max(dist_count, 1),
-        "distance_final_mean": float(np.mean(final)),
-        "distance_final_std": float(np.std(final)),
-        "distance_final_median": float(np.median(final)),
-        "success_rate": float(success.mean()),
-        "return_mean": float(returns.mean()),
-        "error_t": float(np.mean(err_t)) if err_t else 0.0,
-        "error_e": float(np.mean(err_e)) if err_e else 0.0,
-        "distance_final": final.tolist(),
-    }
-
-
-# -- training -----------------------------------------------------------------------------------
-
-#: CSV columns, one row per update.
-CSV_FIELDS = (
-    "update",
-    "global_step",
-    "wall_s",
-    "episodes",
-    "episodic_return_mean",
-    "episodic_length_mean",
-    "success_rate",
-    "distance_end_mean",
-    "learning_rate",
-    "clip_coef",
-    "policy_loss",
-    "value_loss",
-    "entropy",
-    "approx_kl",
-    "clipfrac",
-    "explained_variance",
-    "action_std",
-    "sps",
-)
-
-
-def default_run_dir(args: Args) -> Path:
-    """``runs/ENV-ALGO-sSEED-TIME``."""
-    return Path("runs") / f"{args.env_id}-{args.algo}-s{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
-
-
-def policy_metadata(args: Args, envs: ArtiSynthVectorEnv, urls: Sequence[str], algo: str) -> dict[str, Any]:
-    """Everything of a policy file but the weights and statistics."""
-    _, sha = fetch_model(urls[0], envs.model)
-    box = envs.single_action_space
-    exc = envs.excitation_space
-    return {
-        "algo": algo,
-        "architecture": {
-            "obs_dim": int(np.prod(envs.single_observation_space.shape)),
-            "act_dim": int(np.prod(box.shape)),
-            "actor_hidden": list(args.actor_hidden),
-            "critic_hidden": list(args.critic_hidden),
-            "activation": "tanh",
-            "log_std_init": args.log_std_init,
-        },
-        "env": {
-            "env_id": "artisynth_rl/" + args.env_id,
-            "model": envs.model,
-            "config": envs.config,
-            "observation": envs.config.get("observation", args.observation),
-            "action": envs.config.get("action", args.action),
-            "symmetric_actions": bool(args.symmetric_actions),
-            "action_low": box.low.tolist(),
-            "action_high": box.high.tolist(),
-            "excitation_low": exc.low.tolist(),
-            "excitation_high": exc.high.tolist(),
-        },
-        "model": {"name": envs.model, "sha256": sha},
-        "command": command_line(),
-        "args": dataclasses.asdict(args),
-    }
-
-
-class _Logger:
-    """CSV (one row per update) and TensorBoard (``charts/``, ``losses/``) logs in the run directory."""
-
-    def __init__(self, run_dir: Path, args: Args, append: bool) -> None:
-        self.path = run_dir / "progress.csv"
-        new = not (append and self.path.exists())
-        self._file = self.path.open("w" if new else "a", newline="")
-        self._csv = csv.DictWriter(self._file, fieldnames=CSV_FIELDS)
-        if new:
-            self._csv.writeheader()
-        self._tb: Any = None
-        if args.tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self._tb = SummaryWriter(str(run_dir / "tb"))
-            self._tb.add_text(
-                "hyperparameters",
-                "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in dataclasses.asdict(args).items()),
-            )
-
-    def log(self, row: Mapping[str, Any]) -> None:
-        self._csv.writerow({k: row.get(k, "") for k in CSV_FIELDS})
-        self._file.flush()
-        if self._tb is not None:
-            step = int(row["global_step"])
-            for key in ("episodic_return_mean", "episodic_length_mean", "success_rate", "distance_end_mean", "sps"):
-                if row.get(key) not in (None, ""):
-                    self._tb.add_scalar(f"charts/{key}", float(row[key]), step)
-            for key in ("learning_rate", "clip_coef"):
-                self._tb.add_scalar(f"charts/{key}", float(row[key]), step)
-            for key in ("policy_loss", "value_loss", "entropy", "approx_kl", "clipfrac", "explained_variance"):
-                self._tb.add_scalar(f"losses/{key}", float(row[key]), step)
-
-    def close(self) -> None:
-        self._file.close()
-        if self._tb is not None:
-            self._tb.close()
-
-
 def _rng_state() -> dict[str, Any]:
     return {
         "torch": torch.get_rng_state(),
@@ -602,38 +384,6 @@ def _set_rng_state(state: Mapping[str, Any]) -> None:
     random.setstate((py[0], tuple(py[1]), py[2]))
 
 
-def train(args: Args) -> Path:
-    """Train with PPO (or stable-baselines3's with ``--algo sb3``), evaluate if asked; returns the policy's path."""
-    if args.algo == "sb3":
-        from .train_sb3 import train_sb3
-
-        policy_path = train_sb3(args)
-    else:
-        policy_path = train_ppo(args)
-    if args.eval_episodes:
-        from .policy import Policy
-
-        policy = Policy.load(policy_path)
-        with servers(args) as urls:
-            result = evaluate_policy(
-                policy.act,
-                urls,
-                policy.model_name,
-                policy.config,
-                episodes=args.eval_episodes,
-                seed=args.eval_seed,
-                max_steps=args.eval_max_steps,
-            )
-        (policy_path.parent / "eval.json").write_text(json.dumps(result, indent=2) + "\n")
-        print(
-            f"evaluation ({args.eval_episodes} held-out targets, {args.eval_max_steps} steps): "
-            f"distance mean {result['distance_mean']:.4g}, final {result['distance_final_mean']:.4g} "
-            f"+- {result['distance_final_std']:.3g}, success {result['success_rate']:.2f}",
-            file=sys.stderr,
-        )
-    return policy_path
-
-
 def train_ppo(args: Args) -> Path:
     """This file's PPO; returns the policy file's path."""
     resume = load_policy_file(args.resume) if args.resume else None
@@ -643,7 +393,7 @@ def train_ppo(args: Args) -> Path:
     if resume is not None and not args.run_dir:
         run_dir = Path(resume["train_state"]["run_dir"])
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=2) + "\n")
+    write_args(run_dir, args)
 
     # Seeding (CleanRL's): python, numpy, torch, and the environments' streams.
     random.seed(args.seed)
@@ -664,7 +414,7 @@ def train_ppo(args: Args) -> Path:
             seed=args.seed,
             symmetric_actions=args.symmetric_actions,
         )
-        logger: _Logger | None = None
+        logger: RunLogger | None = None
         try:
             meta = policy_metadata(args, envs, urls, "ppo")
             obs_dim = meta["architecture"]["obs_dim"]
@@ -730,7 +480,11 @@ def train_ppo(args: Args) -> Path:
                 }
                 save_policy_file(path, data)
 
-            logger = _Logger(run_dir, args, append=resume is not None)
+            logger = RunLogger(
+                run_dir, dataclasses.asdict(args), tensorboard=args.tensorboard, append=resume is not None
+            )
+            # Lazy: tqdm is in the train extra only; the Ray venv (client-py[ray]: torch, no tqdm)
+            # imports this module for `artisynth-rl train --help`.
             from tqdm import tqdm
 
             bar = tqdm(
@@ -939,8 +693,43 @@ def train_ppo(args: Args) -> Path:
     return policy_path
 
 
-if __name__ == "__main__":  # pragma: no cover
-    from .cli import main
+# -- after training -------------------------------------------------------------------------------
 
-    os.environ.setdefault("PYTHONUNBUFFERED", "1")
-    sys.exit(main(["train", *sys.argv[1:]]))
+
+def evaluate_run(args: Args, policy_path: Path) -> dict[str, Any] | None:
+    """The held-out evaluation of a trained policy (``--eval-episodes`` targets from ``--eval-seed``,
+    ``--eval-max-steps`` steps), written to ``eval.json`` beside it; ``None`` when not asked for."""
+    if not args.eval_episodes:
+        return None
+    policy = Policy.load(policy_path)
+    with servers(args) as urls:
+        result = evaluate_policy(
+            policy.act,
+            urls,
+            policy.model_name,
+            policy.config,
+            episodes=args.eval_episodes,
+            seed=args.eval_seed,
+            max_steps=args.eval_max_steps,
+        )
+    (policy_path.parent / "eval.json").write_text(json.dumps(result, indent=2) + "\n")
+    print(
+        f"evaluation ({args.eval_episodes} held-out targets, {args.eval_max_steps} steps): "
+        f"distance mean {result['distance_mean']:.4g}, final {result['distance_final_mean']:.4g} "
+        f"+- {result['distance_final_std']:.3g}, success {result['success_rate']:.2f}",
+        file=sys.stderr,
+    )
+    return result
+
+
+def train(args: Args) -> Path:
+    """Train with this file's PPO, then evaluate on held-out targets if asked; returns the policy's path.
+
+    ``--algo sb3`` is trained by :func:`artisynth_rl.train.train` (what ``artisynth-rl train``
+    runs), which sits above this module and :mod:`artisynth_rl.train_sb3`.
+    """
+    if args.algo != "ppo":
+        raise ValueError(f"ppo.train trains --algo ppo; --algo {args.algo} is artisynth_rl.train.train")
+    policy_path = train_ppo(args)
+    evaluate_run(args, policy_path)
+    return policy_path

@@ -8,7 +8,7 @@ log-std and the hyper-parameters are those of :class:`~artisynth_rl.ppo.Args` wh
 Actions are always symmetric ([-1, 1] mapped to ``(a + 1) / 2``), as SB3 expects.
 
 The policy file is the project's (:mod:`artisynth_rl.policy`): SB3's weights mapped onto the
-:class:`~artisynth_rl.ppo.Agent`, with ``VecNormalize``'s observation statistics, so evaluation and
+:class:`~artisynth_rl.agent.Agent`, with ``VecNormalize``'s observation statistics, so evaluation and
 the viewer read it like a PPO one. Checkpoints add SB3's own model zip and ``VecNormalize`` pickle,
 which ``--resume`` reads.
 """
@@ -16,7 +16,6 @@ which ``--resume`` reads.
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 import time
 from collections import deque
@@ -27,8 +26,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from .policy import RunningMeanStd, load_policy_file, save_policy_file
-from .ppo import ENVS, Args, _Logger, default_run_dir, env_config, policy_metadata, servers
+from .policy import RunningMeanStd, load_policy_file, policy_metadata, save_policy_file
+from .ppo import ENVS, Args, env_config, servers
+from .rundir import RunLogger, default_run_dir, write_args
 from .vector import ArtiSynthVectorEnv
 
 __all__ = ["agent_state_dict", "train_sb3"]
@@ -52,6 +52,8 @@ def agent_state_dict(sb3_policy: Any, actor_layers: int, critic_layers: int) -> 
 
 def train_sb3(args: Args) -> Path:
     """Train stable-baselines3's PPO; returns the policy file's path."""
+    # Lazy: stable-baselines3 is needed by --algo sb3 alone, so that `artisynth-rl` (which imports
+    # this module) runs where torch is installed without it (the Ray venv: client-py[ray]).
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecNormalize
@@ -68,7 +70,7 @@ def train_sb3(args: Args) -> Path:
         run_dir = Path(resume["train_state"]["run_dir"])
     ckpt_dir = run_dir / "checkpoints"
     ckpt_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=2) + "\n")
+    write_args(run_dir, args)
     torch.set_num_threads(max(1, args.torch_threads))
 
     batch_size = args.num_envs * args.num_steps
@@ -91,7 +93,8 @@ def train_sb3(args: Args) -> Path:
             vec = VecNormalize(
                 base, norm_obs=args.norm_obs, norm_reward=args.norm_reward, clip_obs=args.clip_obs, gamma=args.gamma
             )
-        logger = _Logger(run_dir, dataclasses.replace(args, tensorboard=False), append=resume is not None)
+        # SB3 writes its own TensorBoard logs (tb/sb3_N): the logger writes the CSV only.
+        logger = RunLogger(run_dir, dataclasses.asdict(args), tensorboard=False, append=resume is not None)
         actor_layers, critic_layers = len(args.actor_hidden), len(args.critic_hidden)
         try:
             if resume is not None:

@@ -181,6 +181,10 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         self.env_ids: list[int] = ids
         self.model = str(spec.get("model", self.model))
         self.config = dict(spec.get("config") or {})
+        #: Names of the action elements (muscles, or ``GROUP_side``), if the server reports them.
+        self.action_names: list[str] = [str(x) for x in spec.get("action_names") or []]
+        #: For each fascicle, the action element that drives it, if the server reports it.
+        self.action_of: list[int] = [int(x) for x in spec.get("action_of") or []]
         self.single_observation_space: Box = box_from_spec(spec["observation_space"], "observation_space")
         self.excitation_space: Box = box_from_spec(spec["action_space"], "action_space")
         self.single_action_space: Box = (
