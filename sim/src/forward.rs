@@ -73,6 +73,13 @@ pub fn gather_velocity(model: &Model, data: &Data, out: &mut [f64]) {
 pub fn forward(model: &Model, data: &mut Data) {
     data.update_kinematic_bodies(model);
     path_update(model, data);
+    muscle_forces(model, data);
+}
+
+/// Muscle lengthening speeds (`J u`) and forces with their derivatives, from the lengths and
+/// length Jacobians of [`path_update`] and the state's velocities and activations.
+#[inline(never)]
+fn muscle_forces(model: &Model, data: &mut Data) {
     let nv = model.nv();
     let mut u = std::mem::take(&mut data.velocity);
     gather_velocity(model, data, &mut u);

@@ -91,8 +91,6 @@ pub fn advance_activation(
 /// activations must already be advanced). `data.velocity` holds u0 afterwards.
 pub fn assemble(model: &Model, params: &SimParams, data: &mut Data) {
     let h = params.timestep;
-    let nv = model.nv();
-    let nd = model.num_dynamic();
     let mut u0 = std::mem::take(&mut data.velocity);
     gather_velocity(model, data, &mut u0);
     let mut a = std::mem::take(&mut data.system);
@@ -102,7 +100,25 @@ pub fn assemble(model: &Model, params: &SimParams, data: &mut Data) {
     q.iter_mut().for_each(|x| *x = 0.0);
     rhs.iter_mut().for_each(|x| *x = 0.0);
 
-    // Mass matrix.
+    assemble_mass(model, data, &mut a);
+    add_explicit_forces(model, data, &mut q);
+    assemble_spring_damping(model, h, data, &u0, &mut a, &mut q);
+    assemble_elastic_stiffness(model, params, data, &u0, &mut a, &mut rhs);
+    assemble_muscles(model, h, data, &mut a, &mut q, &mut rhs);
+
+    for (r, qv) in rhs.iter_mut().zip(q.iter()) {
+        *r += h * qv;
+    }
+    data.system = a;
+    data.force = q;
+    data.rhs = rhs;
+    data.velocity = u0;
+}
+
+/// Mass matrix: `A += M` (mass on the linear block, world inertia on the angular block).
+#[inline(never)]
+fn assemble_mass(model: &Model, data: &Data, a: &mut [f64]) {
+    let nv = model.nv();
     for (k, b) in model.dynamic.iter().enumerate() {
         let m = model.bodies.mass[b.0];
         let iw = world_inertia(model, &data.poses, *b);
@@ -113,17 +129,31 @@ pub fn assemble(model: &Model, params: &SimParams, data: &mut Data) {
             }
         }
     }
+}
 
-    // Explicit forces: gravity, loads, gyroscopic, spring elasticity.
-    add_gravity(model, &mut q);
-    add_loads(model, &data.poses, None, &mut q);
-    add_gyroscopic(model, &data.poses, &data.angular_velocity, &mut q);
+/// Explicit forces: gravity, loads, gyroscopic, spring elasticity.
+#[inline(never)]
+fn add_explicit_forces(model: &Model, data: &Data, q: &mut [f64]) {
+    add_gravity(model, q);
+    add_loads(model, &data.poses, None, q);
+    add_gyroscopic(model, &data.poses, &data.angular_velocity, q);
     for s in 0..model.springs.name.len() {
-        add_spring_elastic(model, &data.poses, SpringId(s), &mut q);
+        add_spring_elastic(model, &data.poses, SpringId(s), q);
     }
+}
 
-    // Spring damping: Q += -S^T W S u0, A += h S^T W S. The twist rows are non-zero only on
-    // the blocks of the spring's two bodies.
+/// Spring damping: Q += -S^T W S u0, A += h S^T W S. The twist rows are non-zero only on the
+/// blocks of the spring's two bodies.
+#[inline(never)]
+fn assemble_spring_damping(
+    model: &Model,
+    h: f64,
+    data: &Data,
+    u0: &[f64],
+    a: &mut [f64],
+    q: &mut [f64],
+) {
+    let nv = model.nv();
     let mut rows: [Vec<f64>; 6] = std::array::from_fn(|_| vec![0.0; nv]);
     let mut dofs = [0usize; 12];
     for s in 0..model.springs.name.len() {
@@ -171,14 +201,26 @@ pub fn assemble(model: &Model, params: &SimParams, data: &mut Data) {
             }
         }
     }
+}
 
-    // Position stiffness of springs and body-fixed loads by forward differences:
-    // A -= h^2 K, rhs += h^2 K u0.
+/// Position stiffness of springs and body-fixed loads by forward differences:
+/// A -= h^2 K, rhs += h^2 K u0.
+#[inline(never)]
+fn assemble_elastic_stiffness(
+    model: &Model,
+    params: &SimParams,
+    data: &mut Data,
+    u0: &[f64],
+    a: &mut [f64],
+    rhs: &mut [f64],
+) {
+    let h = params.timestep;
+    let nv = model.nv();
     let delta = params.fd_step;
     let mut base = vec![0.0; nv];
     let mut plus = vec![0.0; nv];
     data.fd_poses.copy_from_slice(&data.poses);
-    for k in 0..nd {
+    for k in 0..model.num_dynamic() {
         let body = model.dynamic[k];
         elastic_forces_on(model, &data.fd_poses, body, &mut base);
         let saved = data.fd_poses[body.0];
@@ -204,8 +246,19 @@ pub fn assemble(model: &Model, params: &SimParams, data: &mut Data) {
         }
         data.fd_poses[body.0] = saved;
     }
+}
 
-    // Muscles: Q += -T J^T; A += (h dT/dv + h^2 dT/dl) J^T J; rhs += -h^2 dT/dl ldot0 J^T.
+/// Muscles: Q += -T J^T; A += (h dT/dv + h^2 dT/dl) J^T J; rhs += -h^2 dT/dl ldot0 J^T.
+#[inline(never)]
+fn assemble_muscles(
+    model: &Model,
+    h: f64,
+    data: &mut Data,
+    a: &mut [f64],
+    q: &mut [f64],
+    rhs: &mut [f64],
+) {
+    let nv = model.nv();
     for m in 0..model.num_muscles() {
         let v = data.muscle_velocity[m];
         let act = data.activation[m];
@@ -244,14 +297,6 @@ pub fn assemble(model: &Model, params: &SimParams, data: &mut Data) {
             }
         }
     }
-
-    for (r, qv) in rhs.iter_mut().zip(q.iter()) {
-        *r += h * qv;
-    }
-    data.system = a;
-    data.force = q;
-    data.rhs = rhs;
-    data.velocity = u0;
 }
 
 /// Position-dependent forces that involve `body`: the springs attached to it and the loads on it.
