@@ -181,3 +181,33 @@ def test_holdable_summary_keeps_the_holdable_trials_and_their_second_halves() ->
     assert h["steady"]["error_e"]["mean"] == pytest.approx(2.5)
     assert h["final_distance_max"] == pytest.approx(0.5)
     assert holdable_summary([trial([1.0, 1.0], False)]) == {"trials": 0, "of": 1}
+
+
+def test_fascicle_excitations_clip_and_spread_the_actions() -> None:
+    from artisynth_rl.evaluate import fascicle_excitations
+
+    action_of = [1, 0, 0, 2]  # fascicle j is driven by action action_of[j]
+    a = np.array([[0.2, 1.5, -0.1], [0.4, 0.5, 0.6]])
+    out = fascicle_excitations(a, action_of)
+    assert out.tolist() == [[1.0, 0.2, 0.2, 0.0], [0.5, 0.4, 0.4, 0.6]]
+    # error_e on the fascicles: the group value counts once per fascicle it drives.
+    close(error_e([out[1:]]), math.sqrt(0.25 + 0.16 + 0.16 + 0.36), 0.0)
+    assert fascicle_excitations(np.array([0.3, 0.7]), [0, 1]).tolist() == [0.3, 0.7]  # muscles mode
+
+
+def test_one_set_of_fdat_settings() -> None:
+    """evaluate --fdat and imitate's expert share one constant; the evaluate options default to it."""
+    pytest.importorskip("torch")
+    import argparse
+
+    from artisynth_rl.evaluate import FDAT_RECOMMENDED, add_parser
+    from artisynth_rl.imitate import FDAT_EXPERT, ImitateArgs
+
+    assert FDAT_EXPERT is FDAT_RECOMMENDED["fdat"]
+    assert ImitateArgs().force_scale == FDAT_RECOMMENDED["force_scale"] == pytest.approx(100 / 46.6)
+    parser = argparse.ArgumentParser()
+    add_parser(parser.add_subparsers(dest="command"))
+    ns = parser.parse_args(["evaluate"])
+    assert ns.force_scale == FDAT_RECOMMENDED["force_scale"]
+    fd = FDAT_RECOMMENDED["fdat"]
+    assert (ns.fdat_tau, ns.fdat_w_u, ns.fdat_w_d, ns.fdat_w_r) == (fd["tau"], fd["w_u"], fd["w_d"], fd["w_r"])
