@@ -4,7 +4,7 @@
 #![no_main]
 
 use artisynth_server::codec::binary::{decode_response, decode_step, encode_step_request};
-use artisynth_server::registry::Actions;
+use artisynth_server::codec::Actions;
 use artisynth_server::routes::batch::decode_step_body;
 use http::{header, HeaderMap, HeaderValue};
 use libfuzzer_sys::fuzz_target;

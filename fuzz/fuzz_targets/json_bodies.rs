@@ -4,11 +4,11 @@
 //! body. Any panic (even one the registry would catch) is a crash here.
 #![no_main]
 
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 use artisynth_server::auth::Caller;
 use artisynth_server::codec::json;
-use artisynth_server::registry::{Registry, TaskKind};
+use artisynth_server::registry::{Registry, Slot, TaskKind};
 use artisynth_server::routes::batch::{decode_step_body, BatchResetRequest};
 use artisynth_server::routes::envs::{CreateRequest, ResetRequest, StepCommand, StepRequest};
 use http::{header, HeaderMap, HeaderValue};
@@ -27,6 +27,11 @@ fn registry() -> &'static Registry {
     })
 }
 
+/// The slot of a live id.
+fn slot(id: u64) -> Arc<Slot> {
+    registry().get(id).expect("live")
+}
+
 fn status_ok(e: &artisynth_server::ApiError) {
     assert!(
         matches!(e.status().as_u16(), 400 | 404 | 415 | 422),
@@ -40,7 +45,7 @@ fuzz_target!(|data: &[u8]| {
     };
     let reg = registry();
     for id in 1..=3 {
-        reg.reset(id, Some(0), None).expect("reset");
+        reg.reset(&slot(id), Some(0), None).expect("reset");
     }
     match route % 6 {
         0 => match json::parse::<CreateRequest>(body) {
@@ -63,7 +68,9 @@ fuzz_target!(|data: &[u8]| {
                         }
                     }
                 }
-                if let Err(e) = reg.reset(1, r.seed, target.as_ref()) {
+                let s = slot(1);
+                let parsed = target.map(|t| json::parse_target(s.kind, &t)).transpose();
+                if let Err(e) = parsed.and_then(|t| reg.reset(&s, r.seed, t)) {
                     status_ok(&e);
                 }
             }
@@ -71,7 +78,7 @@ fuzz_target!(|data: &[u8]| {
         },
         2 => match json::parse::<StepRequest>(body).and_then(|r| r.command()) {
             Ok(StepCommand::Action(a)) => {
-                if let Err(e) = reg.step(2, &a) {
+                if let Err(e) = reg.step(&slot(2), &a) {
                     status_ok(&e);
                 }
             }
@@ -80,10 +87,10 @@ fuzz_target!(|data: &[u8]| {
         },
         3 => match json::parse::<SetState>(body) {
             Ok(s) => {
-                if let Err(e) = reg.set_state(3, &s) {
+                if let Err(e) = reg.set_state(&slot(3), &s) {
                     status_ok(&e);
                 }
-                reg.step(3, &[0.5; 6]).expect("a valid state steps");
+                reg.step(&slot(3), &[0.5; 6]).expect("a valid state steps");
             }
             Err(e) => status_ok(&e),
         },

@@ -2,10 +2,43 @@
 //! spaces, read from the sim crate once at start-up (spaces are data declared by `sim::env`).
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use serde::Serialize;
 use sim::env::{ActionMode, BoxSpace, Env, EnvConfig};
-use sim::model::{BodyKind, Side};
+use sim::model::{BodyKind, Model, Side};
+
+use crate::error::ApiError;
+
+/// A shipped model, looked up by name: what `POST /envs` creates an environment of.
+#[derive(Debug, Clone)]
+pub struct ShippedModel {
+    /// Its name (`lumbar-spine`, `point2point`).
+    pub name: String,
+    /// The model, parsed once and shared.
+    pub model: Arc<Model>,
+}
+
+impl ShippedModel {
+    /// The shipped model `name`; 404 naming `model` (and listing the shipped ones) when there is
+    /// none.
+    pub fn get(name: &str) -> Result<ShippedModel, ApiError> {
+        match sim::model::builtin::get(name) {
+            None => Err(ApiError::NotFound {
+                detail: format!(
+                    "no model `{name}` (shipped: {})",
+                    sim::model::builtin::names().collect::<Vec<_>>().join(", ")
+                ),
+                field: Some("model".into()),
+            }),
+            Some(Err(e)) => Err(ApiError::internal(format!("model `{name}`: {e}"))),
+            Some(Ok(model)) => Ok(ShippedModel {
+                name: name.to_string(),
+                model,
+            }),
+        }
+    }
+}
 
 /// A model in `GET /models`.
 #[derive(Debug, Clone, Serialize)]

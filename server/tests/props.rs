@@ -10,7 +10,8 @@ use artisynth_server::codec::binary::{
     INFO_FIELDS,
 };
 use artisynth_server::codec::json;
-use artisynth_server::registry::{Actions, BatchItem, Registry};
+use artisynth_server::codec::Actions;
+use artisynth_server::registry::{BatchItem, Registry};
 use artisynth_server::routes::batch::{decode_step_body, BatchResetRequest, BatchStepRequest};
 use artisynth_server::routes::envs::{CreateRequest, ResetRequest, StepRequest};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};

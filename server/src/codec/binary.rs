@@ -6,8 +6,9 @@ use bytes::{BufMut, Bytes, BytesMut};
 use serde::Serialize;
 use sim::env::{ResetInfo, StepInfo};
 
+use super::Actions;
 use crate::error::ApiError;
-use crate::registry::{Actions, BatchItem};
+use crate::registry::BatchItem;
 
 /// Magic of a step request.
 pub const REQUEST_MAGIC: &[u8; 4] = b"ASB1";

@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use serde_json::Value;
 use sim::env::spine::SpineTarget;
-use sim::env::{ResetInfo, StepInfo, Target, Transition};
+use sim::env::{EnvConfig, ResetInfo, StepInfo, Target, Transition};
 
 use crate::error::ApiError;
 use crate::registry::{is_fault, BatchItem, TaskKind};
@@ -190,6 +190,13 @@ fn unknown_field(message: &str) -> Option<&str> {
     message
         .strip_prefix("unknown field `")
         .and_then(|r| r.split('`').next())
+}
+
+/// An environment configuration from the JSON object of `POST /envs` (`None`: every default).
+/// Errors name `config...`.
+pub fn parse_config(value: Option<&Value>) -> Result<EnvConfig, ApiError> {
+    let empty = Value::Object(Default::default());
+    Ok(EnvConfig::from_json(value.unwrap_or(&empty))?)
 }
 
 /// A reset target from JSON, in the form of the environment's task: the spine takes

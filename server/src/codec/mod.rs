@@ -8,6 +8,44 @@ use axum::http::{header, HeaderMap};
 /// Media type of the binary batch format (`docs/batch-encoding.md`).
 pub const BATCH_MEDIA_TYPE: &str = "application/x-artisynth-batch";
 
+/// Actions of a batch, as decoded: JSON rows, or one flat row-major block from the binary
+/// format.
+#[derive(Debug, Clone)]
+pub enum Actions {
+    /// One row per environment.
+    Rows(Vec<Vec<f64>>),
+    /// `n * dim` values, row-major.
+    Flat {
+        /// Values.
+        data: Vec<f64>,
+        /// Row length.
+        dim: usize,
+        /// Number of rows.
+        rows: usize,
+    },
+}
+
+impl Actions {
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        match self {
+            Actions::Rows(r) => r.len(),
+            Actions::Flat { rows, .. } => *rows,
+        }
+    }
+    /// True when there are no rows.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Row `i`.
+    pub fn row(&self, i: usize) -> &[f64] {
+        match self {
+            Actions::Rows(r) => &r[i],
+            Actions::Flat { data, dim, .. } => &data[i * dim..(i + 1) * dim],
+        }
+    }
+}
+
 /// True when the request body is in the binary batch format.
 pub fn sends_binary(headers: &HeaderMap) -> bool {
     headers

@@ -12,9 +12,8 @@ use serde::Deserialize;
 use super::blocking;
 use crate::auth::Caller;
 use crate::codec::json::{self, BatchResetResponse, BatchStepResponse, Json as JsonBody};
-use crate::codec::{accepts_binary, binary, sends_binary, BATCH_MEDIA_TYPE};
+use crate::codec::{accepts_binary, binary, sends_binary, Actions, BATCH_MEDIA_TYPE};
 use crate::error::ApiError;
-use crate::registry::Actions;
 use crate::AppState;
 
 /// The routes of this file.

@@ -8,12 +8,17 @@ use axum::{Json, Router};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use sim::env::{BoxSpace, EnvConfig, ResetInfo, SetState, StateSnapshot, Transition};
+use sim::fdat::TrackResult;
+use sim::statics::Hold;
 
 use super::{blocking, EnvId};
 use crate::auth::Caller;
-use crate::codec::json::{Json as JsonBody, OptionalJson, TransitionOut};
+use crate::catalog::ShippedModel;
+use crate::codec::json::{
+    parse_config, parse_target, Json as JsonBody, OptionalJson, TransitionOut,
+};
 use crate::error::ApiError;
-use crate::registry::{EnvSummary, FdatReport, HoldReport, Slot};
+use crate::registry::{EnvSummary, Slot};
 use crate::AppState;
 
 /// The routes of this file.
@@ -199,6 +204,69 @@ impl Serialize for StepResponse {
     }
 }
 
+/// What the FDAT controller did in a step (`fdat` in the step response).
+#[derive(Debug, Clone, Serialize)]
+pub struct FdatReport {
+    /// The excitations it applied, one per fascicle.
+    pub excitation: Vec<f64>,
+    /// Wall time of linearization and QP, microseconds.
+    pub solve_time_us: f64,
+    /// Wall time of the QP alone, microseconds.
+    pub qp_time_us: f64,
+    /// QP iterations.
+    pub iterations: usize,
+    /// QP objective at the solution.
+    pub objective: f64,
+}
+
+impl From<TrackResult> for FdatReport {
+    fn from(r: TrackResult) -> Self {
+        FdatReport {
+            excitation: r.excitation,
+            solve_time_us: r.solve_time_us,
+            qp_time_us: r.qp_time_us,
+            iterations: r.iterations,
+            objective: r.objective,
+        }
+    }
+}
+
+/// Whether the muscles can hold an environment's target at rest (`GET /envs/{id}/hold`).
+#[derive(Debug, Clone, Serialize)]
+pub struct HoldReport {
+    /// True when the least residual is within `tolerance_nm`.
+    pub holdable: bool,
+    /// Least joint-moment residual over all activations in [0, 1], N m.
+    pub residual_nm: f64,
+    /// The tolerance `holdable` uses, N m.
+    pub tolerance_nm: f64,
+    /// The joint (spring) with the largest residual; `None` when holdable.
+    pub worst_joint: Option<String>,
+    /// Joint-moment norm with zero activation, N m.
+    pub passive_nm: f64,
+    /// Muscles above 0.99 in the best activations.
+    pub saturated: usize,
+    /// The best activations, one per muscle fascicle.
+    pub activation: Vec<f64>,
+}
+
+impl HoldReport {
+    /// The report of `hold`, whose worst joint is `worst_joint` when not holdable (at
+    /// [`sim::statics::HOLD_TOLERANCE`]).
+    pub fn new(hold: Hold, worst_joint: Option<String>) -> Self {
+        let tolerance = sim::statics::HOLD_TOLERANCE;
+        HoldReport {
+            holdable: hold.holdable(tolerance),
+            residual_nm: hold.residual_norm,
+            tolerance_nm: tolerance,
+            worst_joint,
+            passive_nm: hold.passive_norm,
+            saturated: hold.saturated,
+            activation: hold.activation,
+        }
+    }
+}
+
 /// `PUT /envs/{id}/state` response.
 #[derive(Debug, Serialize)]
 pub struct StateSet {
@@ -217,9 +285,11 @@ async fn create(
             .model
             .as_deref()
             .unwrap_or(sim::model::builtin::DEFAULT_MODEL);
+        let model = ShippedModel::get(model)?;
+        let config = parse_config(req.config.as_ref())?;
         let limit = st.tokens().limit(caller);
         st.registry()
-            .create_for(caller, limit, model, req.seed, req.config.as_ref())
+            .create_for(caller, limit, model, req.seed, config)
     })
     .await?;
     let location = format!("/envs/{}", slot.id);
@@ -239,9 +309,8 @@ async fn list(State(state): State<AppState>, caller: Caller) -> Json<EnvList> {
 
 async fn describe(
     State(state): State<AppState>,
-    EnvId(id): EnvId,
+    EnvId(slot): EnvId,
 ) -> Result<impl IntoResponse, ApiError> {
-    let slot = state.registry().get(id)?;
     let summary = state.registry().summary(&slot);
     Ok(Json(Described {
         summary,
@@ -250,16 +319,12 @@ async fn describe(
     .into_response())
 }
 
-async fn remove(State(state): State<AppState>, EnvId(id): EnvId) -> Result<StatusCode, ApiError> {
-    state.registry().remove(id)?;
+async fn remove(State(state): State<AppState>, EnvId(slot): EnvId) -> Result<StatusCode, ApiError> {
+    state.registry().remove(slot.id)?;
     Ok(StatusCode::NO_CONTENT)
 }
 
-async fn spaces(
-    State(state): State<AppState>,
-    EnvId(id): EnvId,
-) -> Result<impl IntoResponse, ApiError> {
-    let slot = state.registry().get(id)?;
+async fn spaces(EnvId(slot): EnvId) -> Result<impl IntoResponse, ApiError> {
     Ok(Json(Spaces {
         observation_space: &slot.observation_space,
         action_space: &slot.action_space,
@@ -269,33 +334,39 @@ async fn spaces(
 
 async fn reset(
     State(state): State<AppState>,
-    EnvId(id): EnvId,
+    EnvId(slot): EnvId,
     OptionalJson(req): OptionalJson<ResetRequest>,
 ) -> Result<Json<ResetResponse>, ApiError> {
     let target = req.options.and_then(|o| o.target);
+    let target = target.map(|t| parse_target(slot.kind, &t)).transpose()?;
     let (observation, info) =
-        blocking(move || state.registry().reset(id, req.seed, target.as_ref())).await?;
+        blocking(move || state.registry().reset(&slot, req.seed, target)).await?;
     Ok(Json(ResetResponse { observation, info }))
 }
 
 async fn step(
     State(state): State<AppState>,
-    EnvId(id): EnvId,
+    EnvId(slot): EnvId,
     JsonBody(req): JsonBody<StepRequest>,
 ) -> Result<Json<StepResponse>, ApiError> {
     let command = req.command()?;
     blocking(move || match command {
         StepCommand::Action(a) => state
             .registry()
-            .step(id, &a)
+            .step(&slot, &a)
             .map(|transition| StepResponse {
                 transition,
                 fdat: None,
             }),
-        StepCommand::Fdat => state
-            .registry()
-            .step_fdat(id)
-            .map(|(transition, fdat)| StepResponse { transition, fdat }),
+        StepCommand::Fdat => {
+            state
+                .registry()
+                .step_fdat(&slot)
+                .map(|(transition, fdat)| StepResponse {
+                    transition,
+                    fdat: fdat.map(FdatReport::from),
+                })
+        }
     })
     .await
     .map(Json)
@@ -318,42 +389,46 @@ pub struct TrackResponse {
 
 async fn track(
     State(state): State<AppState>,
-    EnvId(id): EnvId,
+    EnvId(slot): EnvId,
 ) -> Result<Json<TrackResponse>, ApiError> {
-    blocking(move || state.registry().track(id)).await.map(|r| {
-        Json(TrackResponse {
-            action: r.excitation,
-            solve_time_us: r.solve_time_us,
-            qp_time_us: r.qp_time_us,
-            iterations: r.iterations,
-            objective: r.objective,
+    blocking(move || state.registry().track(&slot))
+        .await
+        .map(|r| {
+            Json(TrackResponse {
+                action: r.excitation,
+                solve_time_us: r.solve_time_us,
+                qp_time_us: r.qp_time_us,
+                iterations: r.iterations,
+                objective: r.objective,
+            })
         })
-    })
 }
 
 /// `GET /envs/{id}/hold`: can the muscles hold the current target at rest at all?
 async fn hold(
     State(state): State<AppState>,
-    EnvId(id): EnvId,
+    EnvId(slot): EnvId,
 ) -> Result<Json<HoldReport>, ApiError> {
-    blocking(move || state.registry().hold(id)).await.map(Json)
+    blocking(move || state.registry().hold(&slot))
+        .await
+        .map(|(hold, worst)| Json(HoldReport::new(hold, worst)))
 }
 
 async fn snapshot(
     State(state): State<AppState>,
-    EnvId(id): EnvId,
+    EnvId(slot): EnvId,
 ) -> Result<Json<StateSnapshot>, ApiError> {
-    blocking(move || state.registry().snapshot(id))
+    blocking(move || state.registry().snapshot(&slot))
         .await
         .map(Json)
 }
 
 async fn set_state(
     State(state): State<AppState>,
-    EnvId(id): EnvId,
+    EnvId(slot): EnvId,
     JsonBody(req): JsonBody<SetState>,
 ) -> Result<Json<StateSet>, ApiError> {
-    blocking(move || state.registry().set_state(id, &req))
+    blocking(move || state.registry().set_state(&slot, &req))
         .await
         .map(|observation| Json(StateSet { observation }))
 }

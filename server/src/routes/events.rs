@@ -293,11 +293,13 @@ impl Watch {
 /// `GET /envs/{id}/events`.
 async fn events(
     State(state): State<AppState>,
-    EnvId(id): EnvId,
+    EnvId(slot): EnvId,
     caller: Caller,
     uri: Uri,
     stop: Option<Extension<StreamStop>>,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
+    let id = slot.id;
+    drop(slot);
     let fps = fps_of(&uri)?;
     // 404 now, as a problem, rather than an empty stream (the environment is not marked used
     // when it is there: watching is not using).

@@ -9,12 +9,15 @@ pub mod metrics;
 pub mod models;
 pub mod viewer;
 
+use std::sync::Arc;
+
 use axum::extract::{FromRequestParts, Path};
 use axum::http::request::Parts;
 use axum::http::Uri;
 
 use crate::auth::Caller;
 use crate::error::ApiError;
+use crate::registry::Slot;
 use crate::AppState;
 
 /// Fallback for routes that do not exist.
@@ -42,11 +45,12 @@ where
         .map_err(|e| ApiError::internal(format!("blocking task failed: {e}")))?
 }
 
-/// The `{id}` of an environment route, of an environment the request's [`Caller`] owns. An id
-/// that is not a u64, that names no live environment, or that names another caller's
-/// environment is 404 (the same answer in each case, so ids of others do not show).
-#[derive(Debug, Clone, Copy)]
-pub struct EnvId(pub u64);
+/// The environment an `{id}` route names, looked up once (and marked used) for the handler: an
+/// environment the request's [`Caller`] owns. An id that is not a u64, that names no live
+/// environment, or that names another caller's environment is 404 (the same answer in each
+/// case, so ids of others do not show).
+#[derive(Debug, Clone)]
+pub struct EnvId(pub Arc<Slot>);
 
 impl FromRequestParts<AppState> for EnvId {
     type Rejection = ApiError;
@@ -63,7 +67,6 @@ impl FromRequestParts<AppState> for EnvId {
             field: None,
         })?;
         let caller = Caller::from_request_parts(parts, state).await?;
-        state.registry().get_for(id, caller)?;
-        Ok(EnvId(id))
+        state.registry().get_for(id, caller).map(EnvId)
     }
 }
