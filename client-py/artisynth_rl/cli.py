@@ -13,6 +13,8 @@ import typing
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from . import serve
+
 __all__ = ["COMMANDS", "build_parser", "main", "train_arguments"]
 
 TRAIN_DESCRIPTION = """\
@@ -169,6 +171,7 @@ COMMANDS: dict[str, tuple[Callable[[Any], argparse.ArgumentParser], Callable[[ar
     "train": (_build_train, run_train),
     "evaluate": (_build_evaluate, run_evaluate),
     "imitate": (_build_imitate, run_imitate),
+    "serve": (serve.add_parser, serve.run_cli),
 }
 
 

@@ -1,18 +1,24 @@
 """Start the project's server binary for a script or a test: :func:`launch_server`.
 
-The binary is the one given, or ``$ARTISYNTH_SERVER_BIN``, or ``<repo>/target/release/artisynth-server``
-(``cargo build --release -p artisynth-server``). It listens on ``127.0.0.1`` at a free port; its
-log goes to a temporary file, whose tail is in the exception when the server dies or never gets
-healthy.
+The binary is, in this order: the one given; ``$ARTISYNTH_SERVER_BIN``; the one the installed
+wheel brought (``pip install`` of ``client-py`` puts ``artisynth-server`` in the environment's
+scripts directory, ``bin/``, next to ``artisynth-rl``); ``<repo>/target/release/artisynth-server``
+of a checkout (``cargo build --release -p artisynth-server``); an ``artisynth-server`` on ``PATH``.
+It listens on ``127.0.0.1`` at a free port; its log goes to a temporary file, whose tail is in
+the exception when the server dies or never gets healthy.
 """
 
 from __future__ import annotations
 
 import contextlib
+import importlib.metadata
 import os
+import shutil
 import signal
 import socket
 import subprocess
+import sys
+import sysconfig
 import tempfile
 import time
 from collections.abc import Iterator, Mapping, Sequence
@@ -24,10 +30,37 @@ from .errors import ArtiSynthError, ServerDiedError
 
 __all__ = ["BINARY_NAME", "LaunchedServer", "find_server_binary", "free_port", "launch_server", "server_urls"]
 
-#: File name of the server binary.
+#: Name of the server binary.
 BINARY_NAME = "artisynth-server"
 #: Environment variable naming the server binary.
 BINARY_ENV = "ARTISYNTH_SERVER_BIN"
+#: The binary's file name on this platform.
+_FILE_NAME = BINARY_NAME + (".exe" if os.name == "nt" else "")
+#: The distribution whose wheel carries the binary.
+_DISTRIBUTION = "artisynth-rl"
+
+
+def _installed_candidates() -> list[Path]:
+    """Where an installed wheel put the binary: the file its ``RECORD`` lists, the scripts
+    directory of this interpreter's environment, and the interpreter's own directory (a venv's
+    ``bin/``, also when the venv is not activated)."""
+    out: list[Path] = []
+    try:
+        dist = importlib.metadata.distribution(_DISTRIBUTION)
+        for f in dist.files or ():
+            if f.name == _FILE_NAME:
+                out.append(Path(str(dist.locate_file(f))).resolve())
+    except importlib.metadata.PackageNotFoundError:
+        pass
+    scripts = sysconfig.get_path("scripts")
+    if scripts:
+        out.append(Path(scripts) / _FILE_NAME)
+    out.append(Path(sys.executable).parent / _FILE_NAME)
+    seen: list[Path] = []
+    for p in out:
+        if p not in seen:
+            seen.append(p)
+    return seen
 
 
 def _repo_candidates() -> list[Path]:
@@ -42,7 +75,8 @@ def _repo_candidates() -> list[Path]:
 
 
 def find_server_binary(binary: str | os.PathLike[str] | None = None) -> Path:
-    """The server binary: ``binary``, ``$ARTISYNTH_SERVER_BIN``, or ``<repo>/target/release/artisynth-server``.
+    """The server binary: ``binary``, ``$ARTISYNTH_SERVER_BIN``, the installed wheel's,
+    ``<repo>/target/release/artisynth-server``, or one on ``PATH`` (see the module's doc).
 
     Raises:
         FileNotFoundError: naming every place looked at.
@@ -58,14 +92,19 @@ def find_server_binary(binary: str | os.PathLike[str] | None = None) -> Path:
         if not p.is_file():
             raise FileNotFoundError(f"${BINARY_ENV} names {p}, which does not exist")
         return p
-    candidates = _repo_candidates()
-    for p in candidates:
+    installed = _installed_candidates()
+    repo = _repo_candidates()
+    for p in (*installed, *repo):
         if p.is_file():
             return p
-    tried = "\n  ".join(str(p) for p in candidates[:6])
+    on_path = shutil.which(BINARY_NAME)
+    if on_path:
+        return Path(on_path)
+    tried = "\n  ".join(str(p) for p in (*installed, *repo[:6]))
     raise FileNotFoundError(
-        f"cannot find the {BINARY_NAME} binary: pass it, set ${BINARY_ENV}, or build it with "
-        f"`cargo build --release -p artisynth-server`. Looked at:\n  {tried}"
+        f"cannot find the {BINARY_NAME} binary: pass it, set ${BINARY_ENV}, install the "
+        f"artisynth-rl wheel (`pip wheel ./client-py`, README), or build it with "
+        f"`cargo build --release -p artisynth-server`. Looked at:\n  {tried}\n  and PATH"
     )
 
 
