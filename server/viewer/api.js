@@ -68,6 +68,44 @@ export async function fetchJson(path, { method = "GET", body } = {}) {
 export const listEnvs = () => fetchJson("/envs").then((r) => r.envs || []);
 export const describeEnv = (id) => fetchJson(`/envs/${id}`);
 export const getModel = (name) => fetchJson(`/models/${encodeURIComponent(name)}`);
+export const getState = (id) => fetchJson(`/envs/${id}/state`);
+
+/**
+ * A stream frame (the shape of `frame` events and replay files) made of `GET /envs/{id}` (the
+ * counters) and `GET /envs/{id}/state` (the snapshot): what is on the server now, drawn before
+ * the stream's first frame arrives. The last step's reward and info are not in a snapshot.
+ */
+export function frameOfState(id, summary, snap) {
+  return {
+    env: id,
+    model: snap.model,
+    episode: summary.episodes,
+    total_steps: summary.total_steps,
+    step: snap.step,
+    time: snap.time,
+    diverged: snap.diverged,
+    bodies: (snap.bodies || []).map((b) => ({
+      name: b.name,
+      kind: b.kind,
+      position: b.position,
+      orientation: b.orientation,
+    })),
+    target: snap.target,
+    muscles: (snap.muscles || []).map((m) => ({
+      name: m.name,
+      group: m.group,
+      side: m.side,
+      excitation: m.excitation,
+      activation: m.activation,
+      force: m.force,
+      path: m.path,
+    })),
+    reward: null,
+    terminated: false,
+    truncated: false,
+    info: null,
+  };
+}
 
 /**
  * Watch environment `id`: calls onFrame(frame) for every `frame` event, onEnd(reason, detail)

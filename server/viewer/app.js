@@ -1,7 +1,7 @@
 // The viewer: wires the environment picker, the live event stream, replay files, the four views
 // and the plots. Its state for tests and the curious is window.viewerState.
 
-import { ApiError, getToken, setToken, listEnvs, describeEnv, watchEnv } from "./api.js";
+import { ApiError, getToken, setToken, listEnvs, describeEnv, getState, frameOfState, watchEnv } from "./api.js";
 import { View, VIEWS, buildScene, drawLegend } from "./scene.js";
 import { TimePlot, drawSideBars, fmt } from "./plots.js";
 import { GROUP_COLOURS } from "./geometry.js";
@@ -18,6 +18,8 @@ const state = {
   model: null,
   status: "idle",
   connected: false,
+  // Where the frame on screen came from: "state" (GET /envs/{id}/state, at once), "stream".
+  frameSource: null,
   framesReceived: 0,
   framesDrawn: 0,
   bodiesDrawn: 0,
@@ -313,39 +315,34 @@ function connect(id) {
   rewardPlot.setSeries(rewardSeries());
   show(null);
   setStatus(`connecting to #${id}`);
-  describeEnv(id)
-    .then((d) => {
+  state.frameSource = null;
+  let streamed = false; // a stream frame arrived: the state fetched below is older, drop it
+  const watching = () => state.env === id && state.mode === "live" && closeStream === thisStream;
+  // The current state at once (the stream's first frame may take a while, e.g. through a
+  // proxy that buffers), then the stream takes over.
+  Promise.all([describeEnv(id), getState(id)])
+    .then(([d, snap]) => {
       envConfig = d.config || null;
       weights = (d.config && d.config.weights) || null;
       rewardPlot.setSeries(rewardSeries());
+      if (watching() && !streamed) {
+        addFrame(id, frameOfState(id, d, snap));
+        state.frameSource = "state";
+        if (!state.connected) setStatus(`#${id} (stream connecting\u2026)`);
+      }
       requestDraw();
     })
     .catch(() => {});
-  closeStream = watchEnv(id, {
+  const thisStream = watchEnv(id, {
     fps,
     onFrame: (frame) => {
       if (state.env !== id || state.mode !== "live") return;
+      streamed = true;
       state.framesReceived += 1;
       state.connected = true;
-      const opt = $("env-select").selectedOptions[0];
-      if (opt && opt.value === String(id)) {
-        opt.textContent = `#${id} ${frame.model} \u00b7 ep ${frame.episode} \u00b7 step ${frame.step}`;
-      }
+      state.frameSource = "stream";
       setStatus(`live #${id}`, "ok");
-      // The same step again (its info completed, or a state set): replace, do not add.
-      const sample = sampleOf(frame);
-      const prev = history[history.length - 1];
-      const same = prev && prev.episode === sample.episode && prev.step === sample.step;
-      if (same) {
-        history[history.length - 1] = sample;
-        recorded[recorded.length - 1] = frame;
-      } else {
-        history.push(sample);
-        recorded.push(frame);
-      }
-      if (history.length > HISTORY) history.splice(0, history.length - HISTORY);
-      if (recorded.length > HISTORY) recorded.splice(0, recorded.length - HISTORY);
-      show(frame);
+      addFrame(id, frame);
     },
     onEnd: (reason, detail) => {
       state.connected = false;
@@ -369,6 +366,29 @@ function connect(id) {
       }
     },
   });
+  closeStream = thisStream;
+}
+
+/** Put `frame` of environment `id` on screen, in the plots' history and in the recording. */
+function addFrame(id, frame) {
+  const opt = $("env-select").selectedOptions[0];
+  if (opt && opt.value === String(id)) {
+    opt.textContent = `#${id} ${frame.model} \u00b7 ep ${frame.episode} \u00b7 step ${frame.step}`;
+  }
+  // The same step again (its info completed, a state set, the stream after the state): replace.
+  const sample = sampleOf(frame);
+  const prev = history[history.length - 1];
+  const same = prev && prev.episode === sample.episode && prev.step === sample.step;
+  if (same) {
+    history[history.length - 1] = sample;
+    recorded[recorded.length - 1] = frame;
+  } else {
+    history.push(sample);
+    recorded.push(frame);
+  }
+  if (history.length > HISTORY) history.splice(0, history.length - HISTORY);
+  if (recorded.length > HISTORY) recorded.splice(0, recorded.length - HISTORY);
+  show(frame);
 }
 
 function saveFrames() {

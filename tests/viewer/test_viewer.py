@@ -14,6 +14,7 @@ skipped with a message otherwise.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -322,4 +323,49 @@ def test_replay_of_an_episode_file_plays_and_scrubs(server: Any, browser: Any, t
     assert page.evaluate("(t) => window.viewerLoadReplay(t, 'single.json')", json.dumps(single))
     s = wait_for(page, "s.replay.frames === 4 && s.lastStep === 0")
     assert s["replay"]["trials"] == 1
+    assert not errors, errors
+
+
+def test_the_viewer_draws_the_current_state_at_once_then_follows_the_stream(server: Any, browser: Any) -> None:
+    """An environment that has not stepped since its reset is drawn from ``GET /envs/{id}/state``
+    at once, before (here: while the test holds back) the event stream's first frame."""
+    http = Http(server.url)
+    env = spine_env(http, seed=5)  # reset, never stepped
+    summary = http("GET", f"/envs/{env}")
+    page, errors = new_page(browser)
+    held: list[Any] = []
+
+    def hold(route: Any) -> None:
+        held.append(route)  # the streams get no answer until released
+
+    page.route("**/events*", hold)
+    page.goto(f"{server.url}/viewer?env={env}")
+    s = wait_for(page, f"s.env === {env} && s.frameSource === 'state' && s.framesDrawn > 0")
+    assert held, "the page opened no event stream"
+    assert not s["connected"] and s["framesReceived"] == 0, s
+    assert s["lastStep"] == 0 and s["episode"] == summary["episodes"] and s["model"] == "lumbar-spine", s
+    assert "connecting to" not in s["status"], s
+    check_drawn(s)
+    for view in ("view-sagittal", "view-frontal", "view-top", "view-3d"):
+        assert drawn_pixels(page, view) > 5000, view
+
+    # Picking another environment that never stepped: drawn at once as well.
+    p2p = http("POST", "/envs", {"model": "point2point", "seed": 2})["id"]
+    page.click("#env-refresh")
+    page.wait_for_selector(f"#env-select option[value='{p2p}']", state="attached")
+    page.select_option("#env-select", str(p2p))
+    s = wait_for(page, f"s.env === {p2p} && s.frameSource === 'state' && s.musclesDrawn === 6")
+    assert s["bodiesDrawn"] == 1 and s["ghostsDrawn"] == 1 and s["lastStep"] == 0 and not s["connected"], s
+
+    # Released, the stream takes over and the page follows the steps.
+    page.unroute("**/events*")
+    for route in held:
+        with contextlib.suppress(sync_api.Error):  # streams the page has closed meanwhile
+            route.continue_()
+    page.select_option("#env-select", str(env))
+    s = wait_for(page, f"s.env === {env} && s.connected && s.frameSource === 'stream'")
+    assert s["lastStep"] == 0
+    s = step_and_watch(page, http, env, 2)
+    assert s["lastStep"] == 2 and s["frameSource"] == "stream", s
+    check_drawn(s)
     assert not errors, errors
