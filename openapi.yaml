@@ -601,8 +601,9 @@ paths:
       description: |
         Draws an environment's vertebrae, target pose (a ghost) and muscles (coloured by
         activation) in sagittal, frontal, top and rotatable 3-D views, with plots of the distance
-        to the target, the reward terms and the excitation by muscle group, live from
-        `/envs/{id}/events` or replayed from an episode file. `?env=ID` opens that environment.
+        to the target, the reward terms and the excitation by muscle group, live (the picked
+        environment's current state from `/envs/{id}/state` at once, then `/envs/{id}/events`)
+        or replayed from an episode file. `?env=ID` opens that environment.
         Plain HTML, ES modules and Canvas 2D, embedded in the binary (works offline); sent with a
         `Content-Security-Policy` that allows this origin only (no inline code).
       security: []

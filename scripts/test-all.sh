@@ -51,6 +51,10 @@ echo "== pytest"
 export ARTISYNTH_SERVER_BIN=$ROOT/target/release/artisynth-server
 export ARTISYNTH_SIM_TOOL=$ROOT/target/release/sim-tool
 export ARTISYNTH_LOADTEST_BIN=$ROOT/target/release/examples/loadtest
+# tests/test_wheel.py builds the client's wheel (`pip wheel ./client-py`) with the release
+# binary above (ARTISYNTH_SERVER_BIN, packaged through ARTISYNTH_SERVER_PREBUILT: no second
+# compile), installs it into a fresh venv outside the checkout with no cargo on PATH and runs the
+# README quickstart, both env checkers and `artisynth-rl serve` there.
 dirs=(tests)
 [ -d client-py/tests ] && dirs+=(client-py/tests)
 "$VPY" -m pytest -q "${dirs[@]}"
