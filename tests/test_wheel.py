@@ -7,13 +7,13 @@ wheel and its dependencies (pinned by ``client-py/constraints.txt``). There, wit
 holds no cargo, no ``ARTISYNTH_SERVER_BIN`` and the temporary directory as the working directory,
 a script finds the packaged binary, runs the README's Gymnasium quickstart as written (it starts
 its server with ``launch_server()``) and both environment checkers (Gymnasium's and
-stable-baselines3's) against a server that ``launch_server()`` started; and ``artisynth-rl
-serve`` starts the packaged server.
+stable-baselines3's) against a server that ``launch_server()`` started; ``artisynth-rl train``
+starts the packaged server itself, and ``artisynth-rl serve`` runs it.
 
 stable-baselines3 and torch (a few GB) are not installed into the fresh environment: a ``.pth``
-file puts this interpreter's site-packages *after* the environment's own, so SB3 imports from
-there while ``artisynth_rl``, gymnasium and numpy come from the fresh environment (the script
-asserts that).
+file puts this interpreter's site-packages *after* the environment's own, so SB3 and torch
+(for ``train``) import from there while ``artisynth_rl``, gymnasium and numpy come from the
+fresh environment (the script asserts that).
 """
 
 from __future__ import annotations
@@ -30,12 +30,8 @@ import time
 import urllib.request
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 CLIENT = ROOT / "client-py"
-
-pytestmark = pytest.mark.slow
 
 
 def readme_quickstart() -> str:
@@ -150,6 +146,13 @@ def test_the_wheel_brings_the_server(tmp_path: Path) -> None:
     report = json.loads(r.stdout.strip().splitlines()[-1])
     assert report["checked"] == ["artisynth_rl/LumbarSpine-v0", "artisynth_rl/Point2Point-v0"], report
     assert Path(report["server"]).is_relative_to(venv.resolve())
+
+    # `artisynth-rl train` starts the packaged server itself (torch from this interpreter too).
+    tiny = ["--env", "Point2Point-v0", "--num-envs", "4", "--num-steps", "16", "--num-minibatches", "4"]
+    tiny += ["--update-epochs", "2", "--total-timesteps", "64", "--no-progress", "--no-tensorboard"]
+    tiny += ["--eval-episodes", "1", "--eval-max-steps", "5", "--run-dir", str(work / "run")]
+    _run([str(venv / "bin" / "artisynth-rl"), "train", *tiny], timeout=600, env=env, cwd=work)
+    assert (work / "run" / "policy.pt").is_file()
 
     # `artisynth-rl serve` runs the packaged server with the options given.
     port = _free_port()
