@@ -12,6 +12,9 @@ is ``py3-none-<platform>``: the binary does not depend on the Python version.
   binary instead of running cargo (CI, which has built it already).
 - Editable installs (``pip install -e client-py``) do not build it: in a checkout,
   ``launch_server()`` uses ``$ARTISYNTH_SERVER_BIN`` or ``target/release/artisynth-server``.
+
+The build needs the checkout around ``client-py`` (``../server``, ``../sim``, the workspace's
+``Cargo.toml`` and ``Cargo.lock``): build the wheel in place, as pip does, not from an sdist.
 """
 
 from __future__ import annotations
