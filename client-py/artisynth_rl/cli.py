@@ -3,9 +3,11 @@
 Subcommands register themselves in :data:`COMMANDS` (name -> (add its parser to the subparsers,
 run it)); each lives in its own module, which owns its options: ``train``
 (:mod:`artisynth_rl.train`, built from :class:`artisynth_rl.ppo.Args`), ``evaluate``
-(:mod:`artisynth_rl.evaluate`), ``imitate`` (:mod:`artisynth_rl.imitate`).
+(:mod:`artisynth_rl.evaluate`), ``imitate`` (:mod:`artisynth_rl.imitate`), ``serve`` (:mod:`artisynth_rl.serve`: the packaged
+server).
 
-The training commands need the train extra (torch), as ``artisynth-rl`` always has.
+The command needs the train extra (torch), as ``artisynth-rl`` always has; without it, the
+wheel's ``artisynth-server`` executable starts the server directly.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from . import __version__, evaluate, imitate, train
+from . import __version__, evaluate, imitate, serve, train
 from .train import train_arguments
 
 __all__ = ["COMMANDS", "build_parser", "main", "train_arguments"]
@@ -32,6 +34,7 @@ COMMANDS: dict[str, tuple[Callable[[Any], argparse.ArgumentParser], Callable[[ar
     "train": (train.add_parser, train.run_cli),
     "evaluate": (evaluate.add_parser, evaluate.run_cli),
     "imitate": (imitate.add_parser, imitate.run_cli),
+    "serve": (serve.add_parser, serve.run_cli),
 }
 
 
