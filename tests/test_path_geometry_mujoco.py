@@ -13,7 +13,7 @@ the sacrum frame, are fed to
   stdout). The binary is ``$ARTISYNTH_SIM_TOOL`` or ``<repo>/target/release/sim-tool``; the test is
   skipped when it is missing.
 
-``LTpT_T12_l`` is mirrored from ``LTpT_T12_r`` in the file (REFERENCE.md section 2), so it is
+``LTpT_T12_l`` is mirrored from ``LTpT_T12_r`` in the file (docs/model.md, Muscles), so it is
 compared with MuJoCo's ``LTpT_T12_r`` at the mirrored posture (lateral bending and axial rotation
 negated). The whole module is skipped when ``mujoco`` or ``myo_sim`` cannot be imported.
 """

@@ -1,7 +1,8 @@
 """A lean HTTP/1.1 client: one persistent keep-alive connection, JSON or raw bytes.
 
-Speed decides this module's shape (REFERENCE.md section 7: the Python client matters as much as
-the server). ``requests`` costs about three times ``http.client`` per round trip, and on this
+Speed decides this module's shape (docs/benchmarks.md, "Peers and what an HTTP client costs":
+the Python client matters as much as the server). ``requests`` costs about three times
+``http.client`` per round trip, and on this
 project's loopback measurements ``http.client`` itself costs several times a direct socket: it
 sends the headers and the body of a POST in two writes and parses every response's headers with
 the ``email`` package (``GET /health``: 0.035 ms on a socket, 0.10-0.18 ms with http.client; a

@@ -3,8 +3,8 @@
 Subcommands register themselves in :data:`COMMANDS` (name -> (add its parser to the subparsers,
 run it)); each lives in its own module, which owns its options: ``train``
 (:mod:`artisynth_rl.train`, built from :class:`artisynth_rl.ppo.Args`), ``evaluate``
-(:mod:`artisynth_rl.evaluate`), ``imitate`` (:mod:`artisynth_rl.imitate`), ``serve`` (:mod:`artisynth_rl.serve`: the packaged
-server).
+(:mod:`artisynth_rl.evaluate`), ``imitate`` (:mod:`artisynth_rl.imitate`), ``serve``
+(:mod:`artisynth_rl.serve`: the packaged server).
 
 The command needs the train extra (torch), as ``artisynth-rl`` always has; without it, the
 wheel's ``artisynth-server`` executable starts the server directly.

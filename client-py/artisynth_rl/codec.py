@@ -1,8 +1,8 @@
 """The binary batch encoding ``application/x-artisynth-batch`` (docs/batch-encoding.md, version 1).
 
-Encoding a 64 x 210 batch as JSON costs more than stepping it (REFERENCE.md section 7); as raw
-little-endian arrays it costs a few microseconds: ``ndarray.tobytes`` one way, ``np.frombuffer``
-the other.
+Encoding a 64 x 210 batch as JSON costs more than stepping it (docs/benchmarks.md, "Peers and what
+an HTTP client costs"); as raw little-endian arrays it costs a few microseconds:
+``ndarray.tobytes`` one way, ``np.frombuffer`` the other.
 """
 
 from __future__ import annotations

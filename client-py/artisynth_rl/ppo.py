@@ -7,7 +7,7 @@ The arguments are a dataclass whose field docstrings are the ``--help`` text (th
     clip(r, 1 - eps, 1 + beta) A
 
 instead of the standard ``min(r A, clip(r, 1 - eps, 1 + eps) A) = max(r, 1 - eps) A``, which
-falls without bound as the ratio r grows (:func:`surrogate_objective`; REFERENCE.md section 5).
+falls without bound as the ratio r grows (:func:`surrogate_objective`; docs/model.md, PPO as in the paper).
 ``--no-trick`` (or ``--standard-clip``) gives standard clipped PPO. (For A < 0 this is Dual-clip
 PPO's bound, Ye et al. 2020, with c = 1 + beta; their c = 3 gives the default beta = 2.) The
 loop: the rollout on the batched vector env, GAE, the update.
@@ -100,7 +100,7 @@ ENVS = {"LumbarSpine-v0": "lumbar-spine", "Point2Point-v0": "point2point"}
 
 @dataclass
 class Args:
-    """Training arguments. The defaults are the paper's (REFERENCE.md section 5): the spine preset."""
+    """Training arguments. The defaults are the paper's (docs/model.md, PPO as in the paper): the spine preset."""
 
     # -- experiment ---------------------------------------------------------------------------
     env_id: str = "LumbarSpine-v0"

@@ -35,7 +35,7 @@ import myotorso as mt  # local helper module, found through the path set above
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 # --------------------------------------------------------------------------------------------
-# Constants of the model (REFERENCE.md section 2 unless noted). Units SI.
+# Constants of the model (docs/model.md unless noted). Units SI.
 # --------------------------------------------------------------------------------------------
 
 #: Intervertebral joint translational stiffness, same at every level (N/m): x anterior-posterior
@@ -66,7 +66,7 @@ IAP_OFFSET_FROM_T12 = (0.08, 0.0, 0.0)
 T12_GEOM = "torso_geom_1"  # thoracic12 mesh
 
 #: Muscle groups: (name, description, sarcomere length um, tendon ratio rho = Ls/Lopt, pennation
-#: deg), REFERENCE.md section 3 (group figures of the Christophy 2012 model) and section 2.
+#: deg), docs/model.md, Muscles (group figures of the Christophy 2012 model) and Bodies and springs.
 MUSCLE_GROUPS: tuple[tuple[str, str, float, float, float], ...] = (
     ("RA", "rectus abdominis", 2.83, 0.27, 0.0),
     ("IO", "internal oblique", 2.83, 1.09, 0.0),
@@ -80,7 +80,7 @@ MUSCLE_GROUPS: tuple[tuple[str, str, float, float, float], ...] = (
     ("ILpT", "iliocostalis lumborum pars thoracis", 2.37, 0.74, 13.8),
 )
 
-#: Fascicles per group (both sides), REFERENCE.md section 2. The tool fails if MyoTorso differs.
+#: Fascicles per group (both sides), docs/model.md, Muscles. The tool fails if MyoTorso differs.
 EXPECTED_GROUP_COUNTS = {
     "RA": 2, "IO": 12, "EO": 12, "MF": 50, "Ps": 22,
     "QL": 36, "LTpL": 10, "LTpT": 42, "ILpL": 8, "ILpT": 16,
@@ -100,7 +100,7 @@ GROUP_PREFIXES: tuple[tuple[str, str], ...] = (
     ("IL_R", "ILpT"),
 )
 
-#: The left fascicle that both sources carry with its right twin's coordinates (REFERENCE.md 2).
+#: The left fascicle that both sources carry with its right twin's coordinates (docs/model.md, Muscles).
 UNMIRRORED_LEFT = "LTpT_T12_l"
 
 MUSCLE_DEFAULTS = {
@@ -519,7 +519,7 @@ def build_lumbar(verbose: bool = True) -> dict[str, Any]:
     log("== muscle groups ==")
     log("  " + "  ".join(f"{g} {counts.get(g, 0)}" for g in EXPECTED_GROUP_COUNTS) + f"  (total {len(muscles)})")
     if dict(counts) != EXPECTED_GROUP_COUNTS or len(muscles) != 210:
-        raise ValueError(f"group counts {dict(counts)} differ from REFERENCE.md {EXPECTED_GROUP_COUNTS}")
+        raise ValueError(f"group counts {dict(counts)} differ from the 210-fascicle model's {EXPECTED_GROUP_COUNTS}")
     log(f"  total max force {sum(m['max_force'] for m in muscles):.0f} N")
 
     # ---- mirroring ---------------------------------------------------------------------------

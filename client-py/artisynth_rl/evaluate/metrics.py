@@ -191,7 +191,7 @@ def breakdown(
 
 # -- the paper ----------------------------------------------------------------------------------
 
-#: The paper's Table 1 (REFERENCE.md section 4): (method, error_c, error_s, error_t, error_e, time).
+#: The paper's Table 1 (docs/model.md, The task): (method, error_c, error_s, error_t, error_e, time).
 PAPER_TABLE1: tuple[dict[str, Any], ...] = (
     {
         "method": "FDAT",
