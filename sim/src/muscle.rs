@@ -1,107 +1,525 @@
-//! Hill-type muscle: force-length and force-velocity curves (pure functions), activation
-//! dynamics, and the rigid-tendon musculotendon force with pennation at constant fiber height.
+//! Hill-type muscle: Millard's force-length and force-velocity curves (pure functions with their
+//! derivatives), activation dynamics, and the rigid-tendon musculotendon force with pennation at
+//! constant fiber height.
 //!
-//! Curves are smooth closed forms fitted to the facts of Millard et al. 2013 (REFERENCE.md §3):
-//! - active force-length: 1 at normalized fiber length 1, zero below 0.4441 and above 1.8123, C1
-//!   (a squared parabola on each side with those widths);
-//! - passive force-length: 0 up to length 1, 1 at 1.7, exponential (shape factor 4);
-//! - force-velocity: Hill's hyperbola for shortening (curvature 0.25, zero at -1 = -vmax), a tanh
-//!   for lengthening that rises to the 1.4 eccentric ceiling, with matching slope 5 at zero;
-//! - velocities are normalized by vmax = `max_contraction_velocity` optimal lengths per second.
+//! The curves are those of Millard et al. 2013 (J Biomech Eng 135(2):021005), as OpenSim's
+//! `Millard2012EquilibriumMuscle` uses them: each is a chain of quintic Bezier segments built
+//! from a handful of landmark values and slopes (the curves' published default parameters), and
+//! continues as a straight line past its ends. See `docs/muscle-model.md` for the construction,
+//! the parameters and how the curves are checked against OpenSim.
 //!
-//! The tendon is rigid: fiber length follows from the path length, the tendon slack length and
-//! the constant fiber height h = Lopt sin(alpha0).
+//! The Beziers are built once and turned into tables of cubic Hermite pieces (exact values and
+//! slopes at the knots, knots aligned with the Bezier segments), so that a curve costs a few
+//! comparisons and one cubic in the step; each table has as many pieces as keep it within 1e-9 of its Bezier.
+//!
+//! Velocities are normalized by vmax = `max_contraction_velocity` optimal lengths per second
+//! (negative = shortening). The tendon is rigid in the step: fiber length follows from the path
+//! length, the tendon slack length and the constant fiber height h = Lopt sin(alpha0).
+//! [`compliant_tendon_force`] gives the compliant-tendon static equilibrium (Millard's tendon
+//! force-length curve) for measuring what the rigid tendon changes.
+
+use std::sync::OnceLock;
 
 /// Active force-length curve is zero below this normalized fiber length (Millard 2013).
 pub const ACTIVE_FL_MIN: f64 = 0.4441;
+/// Normalized fiber length where the steep and the shallow ascending limbs meet.
+pub const ACTIVE_FL_TRANSITION: f64 = 0.73;
 /// Active force-length curve is zero above this normalized fiber length (Millard 2013).
 pub const ACTIVE_FL_MAX: f64 = 1.8123;
+/// Slope of the shallow ascending limb of the active force-length curve.
+pub const ACTIVE_FL_SHALLOW_SLOPE: f64 = 0.8616;
+/// Curviness of the active force-length curve's corners.
+pub const ACTIVE_FL_CURVINESS: f64 = 1.0;
+/// Fiber strain where the passive force-length curve leaves zero.
+pub const PASSIVE_STRAIN_AT_ZERO: f64 = 0.0;
+/// Fiber strain where passive force reaches the maximum isometric force.
+pub const PASSIVE_STRAIN_AT_FMAX: f64 = 0.7;
 /// Normalized fiber length where passive force reaches the maximum isometric force.
-pub const PASSIVE_FL_AT_FMAX: f64 = 1.7;
-/// Exponential shape factor of the passive curve.
-pub const PASSIVE_SHAPE: f64 = 4.0;
+pub const PASSIVE_FL_AT_FMAX: f64 = 1.0 + PASSIVE_STRAIN_AT_FMAX;
+/// Slope of the passive curve at the end of its toe (normalized force per normalized length).
+pub const PASSIVE_STIFFNESS_LOW: f64 = 0.2;
+/// Slope of the passive curve at the maximum isometric force: 2 / (strain at Fmax - strain at 0).
+pub const PASSIVE_STIFFNESS_AT_FMAX: f64 = 2.0 / (PASSIVE_STRAIN_AT_FMAX - PASSIVE_STRAIN_AT_ZERO);
+/// Curviness of the passive force-length curve.
+pub const PASSIVE_CURVINESS: f64 = 0.75;
+/// Force-velocity slope at -vmax.
+pub const FV_SLOPE_AT_CONCENTRIC_VMAX: f64 = 0.0;
+/// Force-velocity slope near -vmax (at -0.9).
+pub const FV_SLOPE_NEAR_CONCENTRIC_VMAX: f64 = 0.25;
+/// Force-velocity slope at zero velocity.
+pub const FV_ISOMETRIC_SLOPE: f64 = 5.0;
+/// Force-velocity slope at +vmax.
+pub const FV_SLOPE_AT_ECCENTRIC_VMAX: f64 = 0.0;
+/// Force-velocity slope near +vmax (at +0.9).
+pub const FV_SLOPE_NEAR_ECCENTRIC_VMAX: f64 = 0.15;
 /// Force-velocity ceiling for lengthening (Millard 2013: f(+1) = 1.4).
 pub const FV_CEILING: f64 = 1.4;
-/// Hill curvature of the shortening branch.
-pub const FV_CURVATURE: f64 = 0.25;
+/// Curviness of the shortening half of the force-velocity curve.
+pub const FV_CONCENTRIC_CURVINESS: f64 = 0.6;
+/// Curviness of the lengthening half of the force-velocity curve.
+pub const FV_ECCENTRIC_CURVINESS: f64 = 0.9;
+/// Tendon strain at the maximum isometric force (Millard 2013).
+pub const TENDON_STRAIN_AT_FMAX: f64 = 0.049;
+/// Tendon stiffness at the maximum isometric force: 1.375 / strain at Fmax (normalized).
+pub const TENDON_STIFFNESS_AT_FMAX: f64 = 1.375 / TENDON_STRAIN_AT_FMAX;
+/// Normalized tendon force where the toe region ends and the linear region starts.
+pub const TENDON_FORCE_AT_TOE_END: f64 = 2.0 / 3.0;
+/// Curviness of the tendon force-length curve.
+pub const TENDON_CURVINESS: f64 = 0.5;
 
-/// Half width of the active force-length curve on the side of `l`, and `l`'s position in it.
-#[inline]
-fn active_fl_coordinate(l: f64) -> (f64, f64) {
-    let w = if l < 1.0 {
-        1.0 - ACTIVE_FL_MIN
-    } else {
-        ACTIVE_FL_MAX - 1.0
+/// How far the Hermite tables may stray from the Beziers (normalized force).
+const TABLE_TOLERANCE: f64 = 1e-9;
+
+/// One quintic Bezier segment in the plane: control points `x[i], y[i]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Quintic {
+    x: [f64; 6],
+    y: [f64; 6],
+}
+
+/// Bernstein basis of degree 5 at `u`.
+fn bernstein5(u: f64) -> [f64; 6] {
+    let v = 1.0 - u;
+    let (u2, v2) = (u * u, v * v);
+    [
+        v2 * v2 * v,
+        5.0 * u * v2 * v2,
+        10.0 * u2 * v2 * v,
+        10.0 * u2 * u * v2,
+        5.0 * u2 * u2 * v,
+        u2 * u2 * u,
+    ]
+}
+
+/// Derivative of the Bernstein basis of degree 5 at `u`.
+fn bernstein5_du(u: f64) -> [f64; 6] {
+    // d/du of sum p_i B_i = 5 sum (p_{i+1} - p_i) b_i with b the degree-4 basis.
+    let v = 1.0 - u;
+    let b = [
+        v * v * v * v,
+        4.0 * u * v * v * v,
+        6.0 * u * u * v * v,
+        4.0 * u * u * u * v,
+        u * u * u * u,
+    ];
+    let mut d = [0.0; 6];
+    for i in 0..5 {
+        d[i] -= 5.0 * b[i];
+        d[i + 1] += 5.0 * b[i];
+    }
+    d
+}
+
+fn dot6(a: &[f64; 6], b: &[f64; 6]) -> f64 {
+    a.iter().zip(b).map(|(p, q)| p * q).sum()
+}
+
+impl Quintic {
+    /// Millard's corner segment from `(x0, y0)` with slope `d0` to `(x1, y1)` with slope `d1`:
+    /// the middle control points sit on the two tangent lines, pairwise coincident, a fraction
+    /// `c = 0.1 + 0.8 curviness` of the way from each end to the tangents' intersection.
+    fn corner(p0: (f64, f64, f64), p1: (f64, f64, f64), curviness: f64) -> Self {
+        let (x0, y0, d0) = p0;
+        let (x1, y1, d1) = p1;
+        let c = 0.1 + 0.8 * curviness;
+        // Intersection of y = y0 + d0 (x - x0) and y = y1 + d1 (x - x1).
+        let xc = (y1 - y0 - d1 * x1 + d0 * x0) / (d0 - d1);
+        let yc = y0 + d0 * (xc - x0);
+        let (xa, ya) = (x0 + c * (xc - x0), y0 + c * (yc - y0));
+        let (xb, yb) = (x1 + c * (xc - x1), y1 + c * (yc - y1));
+        Quintic {
+            x: [x0, xa, xa, xb, xb, x1],
+            y: [y0, ya, ya, yb, yb, y1],
+        }
+    }
+
+    /// The Bezier parameter where the segment's abscissa is `x` (Newton, safeguarded by
+    /// bisection; the abscissa is increasing in u for every segment built here).
+    fn parameter_at(&self, x: f64) -> f64 {
+        let (mut lo, mut hi) = (0.0, 1.0);
+        let mut u = ((x - self.x[0]) / (self.x[5] - self.x[0])).clamp(0.0, 1.0);
+        for _ in 0..100 {
+            let r = dot6(&self.x, &bernstein5(u)) - x;
+            if r.abs() < 1e-15 {
+                break;
+            }
+            if r > 0.0 {
+                hi = u;
+            } else {
+                lo = u;
+            }
+            let dx = dot6(&self.x, &bernstein5_du(u));
+            let next = u - r / dx;
+            u = if dx > 0.0 && next > lo && next < hi {
+                next
+            } else {
+                0.5 * (lo + hi)
+            };
+            if hi - lo < 1e-16 {
+                break;
+            }
+        }
+        u
+    }
+
+    /// Value and slope dy/dx at abscissa `x` inside the segment.
+    fn eval(&self, x: f64) -> (f64, f64) {
+        let u = self.parameter_at(x);
+        let (b, db) = (bernstein5(u), bernstein5_du(u));
+        (dot6(&self.y, &b), dot6(&self.y, &db) / dot6(&self.x, &db))
+    }
+}
+
+/// A curve of Millard's family: quintic Bezier segments joined end to end (values and slopes
+/// continuous), continued by straight lines with the end slopes outside.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BezierCurve {
+    segments: Vec<Quintic>,
+}
+
+impl BezierCurve {
+    /// Segments through the points `(x, y, slope)` in increasing x, one corner per pair.
+    fn through(points: &[(f64, f64, f64)], curviness: &[f64]) -> Self {
+        let segments = points
+            .windows(2)
+            .zip(curviness)
+            .map(|(w, &c)| Quintic::corner(w[0], w[1], c))
+            .collect();
+        BezierCurve { segments }
+    }
+
+    /// Millard's active force-length curve with minimum value 0 (as the muscle uses it).
+    pub fn active_force_length() -> Self {
+        let (x0, x1, x2, x3) = (ACTIVE_FL_MIN, ACTIVE_FL_TRANSITION, 1.0, ACTIVE_FL_MAX);
+        let slope = ACTIVE_FL_SHALLOW_SLOPE;
+        // A plateau of half width 5 % of the optimal length around the peak.
+        let dx = 0.05 * x2;
+        let xs = x2 - dx;
+        let y1 = 1.0 - slope * (xs - x1);
+        let steep = 1.25 * y1 / (x1 - x0);
+        let x01 = x0 + 0.5 * (x1 - x0);
+        let x1s = x1 + 0.5 * (xs - x1);
+        let y1s = y1 + 0.5 * (1.0 - y1);
+        let x23 = (x2 + dx) + 0.5 * (x3 - (x2 + dx));
+        let descending = -1.0 / ((x3 - dx) - (x2 + dx));
+        let c = ACTIVE_FL_CURVINESS;
+        Self::through(
+            &[
+                (x0, 0.0, 0.0),
+                (x01, 0.5 * y1, steep),
+                (x1s, y1s, slope),
+                (x2, 1.0, 0.0),
+                (x23, 0.5, descending),
+                (x3, 0.0, 0.0),
+            ],
+            &[c; 5],
+        )
+    }
+
+    /// Millard's passive (fiber) force-length curve with its default parameters.
+    pub fn passive_force_length() -> Self {
+        let x0 = 1.0 + PASSIVE_STRAIN_AT_ZERO;
+        let x1 = 1.0 + PASSIVE_STRAIN_AT_FMAX;
+        let (k_low, k_iso) = (PASSIVE_STIFFNESS_LOW, PASSIVE_STIFFNESS_AT_FMAX);
+        let dx = (0.1 / k_iso).min(0.1 * (x1 - x0));
+        let x_low = x0 + dx;
+        let x_foot = x0 + 0.5 * dx;
+        let y_low = k_low * (x_low - x_foot);
+        Self::through(
+            &[(x0, 0.0, 0.0), (x_low, y_low, k_low), (x1, 1.0, k_iso)],
+            &[PASSIVE_CURVINESS; 2],
+        )
+    }
+
+    /// Millard's force-velocity curve with its default parameters.
+    pub fn force_velocity() -> Self {
+        let (xc, xe) = (-1.0, 1.0);
+        let (xnc, xne) = (-0.9, 0.9);
+        let ync = 0.5 * (FV_SLOPE_NEAR_CONCENTRIC_VMAX + FV_SLOPE_AT_CONCENTRIC_VMAX) * (xnc - xc);
+        let yne = FV_CEILING
+            + 0.5 * (FV_SLOPE_NEAR_ECCENTRIC_VMAX + FV_SLOPE_AT_ECCENTRIC_VMAX) * (xne - xe);
+        let (cc, ce) = (FV_CONCENTRIC_CURVINESS, FV_ECCENTRIC_CURVINESS);
+        Self::through(
+            &[
+                (xc, 0.0, FV_SLOPE_AT_CONCENTRIC_VMAX),
+                (xnc, ync, FV_SLOPE_NEAR_CONCENTRIC_VMAX),
+                (0.0, 1.0, FV_ISOMETRIC_SLOPE),
+                (xne, yne, FV_SLOPE_NEAR_ECCENTRIC_VMAX),
+                (xe, FV_CEILING, FV_SLOPE_AT_ECCENTRIC_VMAX),
+            ],
+            &[cc, cc, ce, ce],
+        )
+    }
+
+    /// Millard's tendon force-length curve (argument: tendon length / slack length) with its
+    /// default parameters: a toe from zero force at the slack length to
+    /// [`TENDON_FORCE_AT_TOE_END`], then the straight line through 1 at strain
+    /// [`TENDON_STRAIN_AT_FMAX`] with slope [`TENDON_STIFFNESS_AT_FMAX`].
+    pub fn tendon_force_length() -> Self {
+        let k = TENDON_STIFFNESS_AT_FMAX;
+        let x_iso = 1.0 + TENDON_STRAIN_AT_FMAX;
+        let y_toe = TENDON_FORCE_AT_TOE_END;
+        let x_toe = (y_toe - 1.0) / k + x_iso;
+        let x_foot = 1.0 + 0.1 * (x_toe - 1.0);
+        // Corner of the toe: the linear region's line at half the toe force, approached from
+        // the foot with the mean slope.
+        let y_mid = 0.5 * y_toe;
+        let x_mid = (y_mid - 1.0) / k + x_iso;
+        let d_mid = y_mid / (x_mid - x_foot);
+        let x_ctrl = x_foot + 0.5 * (x_mid - x_foot);
+        let y_ctrl = d_mid * (x_ctrl - x_foot);
+        Self::through(
+            &[(1.0, 0.0, 0.0), (x_ctrl, y_ctrl, d_mid), (x_toe, y_toe, k)],
+            &[TENDON_CURVINESS; 2],
+        )
+    }
+
+    /// Domain of the Bezier segments; outside it the curve is a straight line.
+    pub fn domain(&self) -> (f64, f64) {
+        (
+            self.segments[0].x[0],
+            self.segments[self.segments.len() - 1].x[5],
+        )
+    }
+
+    /// Exact value and slope at `x` (solves for the Bezier parameter: for building tables and
+    /// for tests, not for the step).
+    pub fn eval(&self, x: f64) -> (f64, f64) {
+        let first = &self.segments[0];
+        let last = &self.segments[self.segments.len() - 1];
+        if x <= first.x[0] {
+            let d = (first.y[1] - first.y[0]) / (first.x[1] - first.x[0]);
+            return (first.y[0] + d * (x - first.x[0]), d);
+        }
+        if x >= last.x[5] {
+            let d = (last.y[5] - last.y[4]) / (last.x[5] - last.x[4]);
+            return (last.y[5] + d * (x - last.x[5]), d);
+        }
+        let s = self
+            .segments
+            .iter()
+            .position(|s| x <= s.x[5])
+            .unwrap_or(self.segments.len() - 1);
+        self.segments[s].eval(x)
+    }
+
+    /// The table of cubic Hermite pieces of this curve: each Bezier segment is cut into
+    /// equal pieces, as many (a power of two, 16 to 4096) as keep the table within `tolerance`
+    /// of the Bezier at the pieces' quarter points.
+    pub fn table(&self, tolerance: f64) -> HermiteTable {
+        let n = self.segments.len();
+        let mut segment_start = Vec::with_capacity(n);
+        let mut segment_end = Vec::with_capacity(n);
+        let mut inv_h = Vec::with_capacity(n);
+        let mut offset = Vec::with_capacity(n + 1);
+        let mut coef = Vec::new();
+        for s in &self.segments {
+            let (a, b) = (s.x[0], s.x[5]);
+            let mut pieces = 16;
+            let local = loop {
+                let local = hermite_pieces(s, pieces);
+                let h = (b - a) / pieces as f64;
+                let worst = (0..pieces)
+                    .flat_map(|k| [0.25, 0.5, 0.75].map(|t| (k, t)))
+                    .map(|(k, t)| {
+                        let c = &local[k];
+                        let y = c[0] + t * (c[1] + t * (c[2] + t * c[3]));
+                        (y - s.eval(a + (k as f64 + t) * h).0).abs()
+                    })
+                    .fold(0.0, f64::max);
+                if worst <= tolerance || pieces >= 4096 {
+                    break local;
+                }
+                pieces *= 2;
+            };
+            segment_start.push(a);
+            segment_end.push(b);
+            inv_h.push(pieces as f64 / (b - a));
+            offset.push(coef.len());
+            coef.extend_from_slice(&local);
+        }
+        offset.push(coef.len());
+        let (lo, hi) = self.domain();
+        HermiteTable {
+            lo,
+            hi,
+            low: self.eval(lo),
+            high: self.eval(hi),
+            segment_start,
+            segment_end,
+            inv_h,
+            offset,
+            coef,
+        }
+    }
+}
+
+/// Cubic Hermite pieces of one segment on `pieces` equal intervals of x: exact values and
+/// slopes at the knots, `[c0, c1, c2, c3]` in the piece's own t in [0, 1].
+fn hermite_pieces(s: &Quintic, pieces: usize) -> Vec<[f64; 4]> {
+    let (a, b) = (s.x[0], s.x[5]);
+    let h = (b - a) / pieces as f64;
+    let knot = |k: usize| {
+        if k == pieces {
+            (s.y[5], (s.y[5] - s.y[4]) / (s.x[5] - s.x[4]))
+        } else if k == 0 {
+            (s.y[0], (s.y[1] - s.y[0]) / (s.x[1] - s.x[0]))
+        } else {
+            s.eval(a + k as f64 * h)
+        }
     };
-    (w, (l - 1.0) / w)
+    let mut out = Vec::with_capacity(pieces);
+    let mut left = knot(0);
+    for k in 0..pieces {
+        let right = knot(k + 1);
+        let (y0, m0, y1, m1) = (left.0, left.1 * h, right.0, right.1 * h);
+        out.push([
+            y0,
+            m0,
+            3.0 * (y1 - y0) - 2.0 * m0 - m1,
+            2.0 * (y0 - y1) + m0 + m1,
+        ]);
+        left = right;
+    }
+    out
+}
+
+/// A curve as cubic Hermite pieces on knots uniform within each Bezier segment, straight lines
+/// outside the domain: what the step evaluates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HermiteTable {
+    lo: f64,
+    hi: f64,
+    /// Value and slope at `lo`.
+    low: (f64, f64),
+    /// Value and slope at `hi`.
+    high: (f64, f64),
+    segment_start: Vec<f64>,
+    segment_end: Vec<f64>,
+    inv_h: Vec<f64>,
+    /// Index of each segment's first piece in `coef` (and the total at the end).
+    offset: Vec<usize>,
+    /// `[c0, c1, c2, c3]` of `c0 + c1 t + c2 t^2 + c3 t^3`, t in [0, 1] across a piece.
+    coef: Vec<[f64; 4]>,
+}
+
+impl HermiteTable {
+    /// Number of cubic pieces.
+    pub fn len(&self) -> usize {
+        self.coef.len()
+    }
+
+    /// True when the table has no pieces (never, for the tables built here).
+    pub fn is_empty(&self) -> bool {
+        self.coef.is_empty()
+    }
+
+    /// Value and slope at `x`.
+    #[inline]
+    pub fn eval(&self, x: f64) -> (f64, f64) {
+        if x <= self.lo {
+            return (self.low.0 + self.low.1 * (x - self.lo), self.low.1);
+        }
+        if x >= self.hi {
+            return (self.high.0 + self.high.1 * (x - self.hi), self.high.1);
+        }
+        let last = self.segment_end.len() - 1;
+        let mut s = 0;
+        while s < last && x > self.segment_end[s] {
+            s += 1;
+        }
+        let r = (x - self.segment_start[s]) * self.inv_h[s];
+        let (first, end) = (self.offset[s], self.offset[s + 1]);
+        let k = (r as usize).min(end - first - 1);
+        let t = r - k as f64;
+        let c = &self.coef[first + k];
+        (
+            c[0] + t * (c[1] + t * (c[2] + t * c[3])),
+            (c[1] + t * (2.0 * c[2] + 3.0 * t * c[3])) * self.inv_h[s],
+        )
+    }
+}
+
+/// The four curves' tables, built on first use.
+struct Tables {
+    active: HermiteTable,
+    passive: HermiteTable,
+    velocity: HermiteTable,
+    tendon: HermiteTable,
+}
+
+fn tables() -> &'static Tables {
+    static TABLES: OnceLock<Tables> = OnceLock::new();
+    TABLES.get_or_init(|| Tables {
+        active: BezierCurve::active_force_length().table(TABLE_TOLERANCE),
+        passive: BezierCurve::passive_force_length().table(TABLE_TOLERANCE),
+        velocity: BezierCurve::force_velocity().table(TABLE_TOLERANCE),
+        tendon: BezierCurve::tendon_force_length().table(TABLE_TOLERANCE),
+    })
+}
+
+/// Normalized active force and its slope at normalized fiber length `l`.
+#[inline]
+pub fn active_force_length_and_slope(l: f64) -> (f64, f64) {
+    tables().active.eval(l)
+}
+
+/// Normalized passive force and its slope at normalized fiber length `l`.
+#[inline]
+pub fn passive_force_length_and_slope(l: f64) -> (f64, f64) {
+    tables().passive.eval(l)
+}
+
+/// Force-velocity multiplier and its slope at normalized fiber velocity `v`.
+#[inline]
+pub fn force_velocity_and_slope(v: f64) -> (f64, f64) {
+    tables().velocity.eval(v)
+}
+
+/// Normalized tendon force and its slope at tendon length / slack length `x`.
+#[inline]
+pub fn tendon_force_length_and_slope(x: f64) -> (f64, f64) {
+    tables().tendon.eval(x)
 }
 
 /// Normalized active force at normalized fiber length `l`.
 pub fn active_force_length(l: f64) -> f64 {
-    let (_, x) = active_fl_coordinate(l);
-    if x.abs() >= 1.0 {
-        0.0
-    } else {
-        let b = 1.0 - x * x;
-        b * b
-    }
+    active_force_length_and_slope(l).0
 }
 
 /// Normalized passive force at normalized fiber length `l`.
 pub fn passive_force_length(l: f64) -> f64 {
-    if l <= 1.0 {
-        0.0
-    } else {
-        let x = (l - 1.0) / (PASSIVE_FL_AT_FMAX - 1.0);
-        ((PASSIVE_SHAPE * x).exp() - 1.0) / (PASSIVE_SHAPE.exp() - 1.0)
-    }
+    passive_force_length_and_slope(l).0
 }
 
 /// Force-velocity multiplier at normalized fiber velocity `v` (negative = shortening).
 pub fn force_velocity(v: f64) -> f64 {
-    if v <= -1.0 {
-        0.0
-    } else if v <= 0.0 {
-        (1.0 + v) / (1.0 - v / FV_CURVATURE)
-    } else {
-        let slope = 1.0 + 1.0 / FV_CURVATURE;
-        1.0 + (FV_CEILING - 1.0) * (slope * v / (FV_CEILING - 1.0)).tanh()
-    }
+    force_velocity_and_slope(v).0
+}
+
+/// Normalized tendon force at tendon length / slack length `x`.
+pub fn tendon_force_length(x: f64) -> f64 {
+    tendon_force_length_and_slope(x).0
 }
 
 /// Derivative of [`active_force_length`].
 pub fn active_force_length_slope(l: f64) -> f64 {
-    let (w, x) = active_fl_coordinate(l);
-    if x.abs() >= 1.0 {
-        0.0
-    } else {
-        -4.0 * x * (1.0 - x * x) / w
-    }
+    active_force_length_and_slope(l).1
 }
 
 /// Derivative of [`passive_force_length`].
 pub fn passive_force_length_slope(l: f64) -> f64 {
-    if l <= 1.0 {
-        0.0
-    } else {
-        let s = PASSIVE_SHAPE / (PASSIVE_FL_AT_FMAX - 1.0);
-        s * (s * (l - 1.0)).exp() / (PASSIVE_SHAPE.exp() - 1.0)
-    }
+    passive_force_length_and_slope(l).1
 }
 
 /// Derivative of [`force_velocity`].
 pub fn force_velocity_slope(v: f64) -> f64 {
-    if v <= -1.0 {
-        0.0
-    } else if v <= 0.0 {
-        let k = FV_CURVATURE;
-        let d = 1.0 - v / k;
-        (d + (1.0 + v) / k) / (d * d)
-    } else {
-        let slope = 1.0 + 1.0 / FV_CURVATURE;
-        let t = (slope * v / (FV_CEILING - 1.0)).tanh();
-        slope * (1.0 - t * t)
-    }
+    force_velocity_and_slope(v).1
+}
+
+/// Derivative of [`tendon_force_length`].
+pub fn tendon_force_length_slope(x: f64) -> f64 {
+    tendon_force_length_and_slope(x).1
 }
 
 /// Factor `c` of the exact first-order activation update over one step with constant
@@ -232,16 +650,9 @@ pub fn tendon_parts(p: &MuscleParams, l_mt: f64, v_mt: f64) -> TendonParts {
     let ln = lf / lopt;
     let vscale = 1.0 / (p.vmax * lopt);
     let vn = v_mt * cos_a * vscale;
-    let (fl, fv, fpe) = (
-        active_force_length(ln),
-        force_velocity(vn),
-        passive_force_length(ln),
-    );
-    let (dfl, dfv, dfpe) = (
-        active_force_length_slope(ln),
-        force_velocity_slope(vn),
-        passive_force_length_slope(ln),
-    );
+    let t = tables();
+    let ((fl, dfl), (fv, dfv), (fpe, dfpe)) =
+        (t.active.eval(ln), t.velocity.eval(vn), t.passive.eval(ln));
     let dln = cos_a / lopt;
     let dvn_dl = v_mt * vscale * dcos;
     let dvn_dv = cos_a * vscale;
@@ -256,8 +667,80 @@ pub fn tendon_parts(p: &MuscleParams, l_mt: f64, v_mt: f64) -> TendonParts {
     }
 }
 
+/// Static equilibrium of a unit with a compliant tendon (Millard's tendon force-length curve).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TendonEquilibrium {
+    /// Tendon force, N (equal to the fiber force along the tendon).
+    pub force: f64,
+    /// Normalized fiber length.
+    pub fiber_length: f64,
+    /// Tendon strain, (tendon length - slack length) / slack length.
+    pub tendon_strain: f64,
+}
+
+/// Tendon force of a unit with a compliant tendon at rest (fiber velocity zero), activation `a`
+/// and path length `l_mt`: the fiber length where the tendon force
+/// `Fmax ft(l_T / Ls)` equals the fiber force along the tendon
+/// `Fmax (a fl(l) + fpe(l)) cos(alpha)`, with `l_mt = l_T + l_f cos(alpha)` and the fiber height
+/// constant. Solved by bisection on the fiber's length along the tendon (not for the step).
+/// Where several equilibria exist (fibers on the descending limb), the one with the longest
+/// fiber, closest to the rigid tendon's, is taken.
+pub fn compliant_tendon_force(p: &MuscleParams, l_mt: f64, a: f64) -> TendonEquilibrium {
+    let ls = p.tendon_slack_length;
+    let (h, lopt) = (p.fiber_height, p.optimal_fiber_length);
+    if ls <= 0.0 || l_mt <= ls {
+        let rigid = tendon_force(p, l_mt, 0.0);
+        return TendonEquilibrium {
+            force: rigid.total(a),
+            fiber_length: rigid.fiber_length,
+            tendon_strain: 0.0,
+        };
+    }
+    let fiber = |x: f64| {
+        let lf = (h * h + x * x).sqrt();
+        let ln = lf / lopt;
+        (
+            (a * active_force_length(ln) + passive_force_length(ln)) * x / lf,
+            ln,
+        )
+    };
+    let residual = |x: f64| tendon_force_length((l_mt - x) / ls) - fiber(x).0;
+    // residual(hi) = -fiber force <= 0 (slack tendon). Walk down from the rigid solution until
+    // the residual turns positive, then bisect: the equilibrium with the longest fiber.
+    let mut hi = l_mt - ls;
+    let mut lo = hi;
+    let step = 0.01 * (lopt + ls);
+    loop {
+        lo = (lo - step).max(0.0);
+        if residual(lo) > 0.0 || lo == 0.0 {
+            break;
+        }
+        hi = lo;
+    }
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if residual(mid) > 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi - lo < 1e-15 * (1.0 + l_mt) {
+            break;
+        }
+    }
+    let x = 0.5 * (lo + hi);
+    let (f, ln) = fiber(x);
+    TendonEquilibrium {
+        force: p.max_force * f,
+        fiber_length: ln,
+        tendon_strain: (l_mt - x) / ls - 1.0,
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::*;
+
     #[test]
     fn analytic_derivatives_match_finite_differences() {
         let p = MuscleParams {
@@ -298,32 +781,191 @@ mod tests {
         }
     }
 
-    use super::*;
+    type Curve = fn(f64) -> (f64, f64);
 
-    #[test]
-    fn force_length_matches_millard_landmarks() {
-        assert_eq!(active_force_length(1.0), 1.0);
-        assert_eq!(active_force_length(ACTIVE_FL_MIN), 0.0);
-        assert_eq!(active_force_length(ACTIVE_FL_MAX), 0.0);
-        assert_eq!(active_force_length(0.3), 0.0);
-        assert!(active_force_length(0.7) > 0.0 && active_force_length(0.7) < 1.0);
-        assert_eq!(passive_force_length(1.0), 0.0);
-        assert!((passive_force_length(PASSIVE_FL_AT_FMAX) - 1.0).abs() < 1e-12);
-        assert!(passive_force_length(1.3) < passive_force_length(1.5));
+    /// Each curve with a range that covers its domain and both straight continuations.
+    fn curves() -> [(&'static str, Curve, BezierCurve, f64, f64); 4] {
+        [
+            (
+                "active",
+                active_force_length_and_slope,
+                BezierCurve::active_force_length(),
+                0.3,
+                2.0,
+            ),
+            (
+                "passive",
+                passive_force_length_and_slope,
+                BezierCurve::passive_force_length(),
+                0.8,
+                2.0,
+            ),
+            (
+                "velocity",
+                force_velocity_and_slope,
+                BezierCurve::force_velocity(),
+                -1.5,
+                1.5,
+            ),
+            (
+                "tendon",
+                tendon_force_length_and_slope,
+                BezierCurve::tendon_force_length(),
+                0.95,
+                1.1,
+            ),
+        ]
     }
 
     #[test]
-    fn force_velocity_matches_millard_landmarks_and_is_c1() {
-        assert_eq!(force_velocity(-1.0), 0.0);
-        assert_eq!(force_velocity(0.0), 1.0);
-        assert!((force_velocity(1.0) - FV_CEILING).abs() < 1e-6);
-        for v in [-0.99, -0.5, 0.0, 0.3, 2.0, 100.0] {
-            assert!(force_velocity(v) <= FV_CEILING);
+    fn curve_slopes_match_finite_differences() {
+        for (name, f, _, lo, hi) in curves() {
+            let n = 20_000;
+            let mut worst: f64 = 0.0;
+            for k in 0..=n {
+                let x = lo + (hi - lo) * k as f64 / n as f64;
+                let e = 1e-6;
+                let fd = (f(x + e).0 - f(x - e).0) / (2.0 * e);
+                let d = f(x).1;
+                worst = worst.max((d - fd).abs() / (1.0 + d.abs()));
+            }
+            assert!(
+                worst < 1e-5,
+                "{name}: slope off finite differences by {worst}"
+            );
         }
-        let e = 1e-7;
-        let left = (force_velocity(0.0) - force_velocity(-e)) / e;
-        let right = (force_velocity(e) - force_velocity(0.0)) / e;
-        assert!((left - right).abs() < 1e-4, "slopes {left} {right}");
+    }
+
+    #[test]
+    fn tables_equal_the_beziers() {
+        for (name, f, curve, lo, hi) in curves() {
+            let n = 50_000;
+            let (mut dv, mut ds): (f64, f64) = (0.0, 0.0);
+            for k in 0..=n {
+                let x = lo + (hi - lo) * (k as f64 + 0.37) / n as f64;
+                let (y, d) = f(x);
+                let (ye, de) = curve.eval(x);
+                dv = dv.max((y - ye).abs());
+                ds = ds.max((d - de).abs() / (1.0 + de.abs()));
+            }
+            println!("{name}: table vs Bezier: value {dv:.2e}, slope {ds:.2e}");
+            assert!(dv < 1e-8, "{name}: table value off the Bezier by {dv}");
+            assert!(ds < 1e-3, "{name}: table slope off the Bezier by {ds}");
+        }
+    }
+
+    #[test]
+    fn curves_are_c1_at_the_bezier_joints() {
+        for (name, f, curve, _, _) in curves() {
+            for s in &curve.segments {
+                let x = s.x[5];
+                let e = 1e-9;
+                let (a, b) = (f(x - e), f(x + e));
+                assert!((a.0 - b.0).abs() < 1e-7, "{name}: value jumps at {x}");
+                assert!(
+                    (a.1 - b.1).abs() < 1e-5 * (1.0 + a.1.abs()),
+                    "{name}: slope jumps at {x}: {} {}",
+                    a.1,
+                    b.1
+                );
+            }
+        }
+    }
+
+    /// Values of OpenSim 4.6's curves (`ActiveForceLengthCurve` with minimum value 0,
+    /// `FiberForceLengthCurve`, `ForceVelocityCurve`, `TendonForceLengthCurve`, defaults),
+    /// rounded as printed in docs/muscle-model.md.
+    #[test]
+    fn curves_match_millards_published_values() {
+        let active = [
+            (0.3, 0.0),
+            (0.45, 0.0),
+            (0.5, 0.0985),
+            (0.6, 0.451),
+            (0.7, 0.767),
+            (0.73, 0.806),
+            (0.8, 0.871),
+            (0.9, 0.957),
+            (1.0, 1.0),
+            (1.2, 0.824),
+            (1.4, 0.544),
+            (1.6, 0.263),
+            (1.8, 0.001),
+            (1.8123, 0.0),
+            (2.0, 0.0),
+        ];
+        for (x, y) in active {
+            let v = active_force_length(x);
+            assert!((v - y).abs() < 6e-4, "active fl at {x}: {v} vs {y}");
+        }
+        for (x, y) in [
+            (0.9, 0.0),
+            (1.0, 0.0),
+            (1.2, 0.050),
+            (1.4, 0.263),
+            (1.6, 0.717),
+            (1.7, 1.0),
+        ] {
+            let v = passive_force_length(x);
+            assert!((v - y).abs() < 6e-4, "passive fl at {x}: {v} vs {y}");
+        }
+        for (x, y) in [
+            (-1.2, 0.0),
+            (-1.0, 0.0),
+            (-0.5, 0.158),
+            (-0.25, 0.387),
+            (0.0, 1.0),
+            (0.25, 1.283),
+            (0.5, 1.331),
+            (1.0, FV_CEILING),
+            (1.5, FV_CEILING),
+        ] {
+            let v = force_velocity(x);
+            assert!((v - y).abs() < 6e-4, "force-velocity at {x}: {v} vs {y}");
+        }
+        assert!((force_velocity_slope(0.0) - FV_ISOMETRIC_SLOPE).abs() < 1e-9);
+        assert!((passive_force_length_slope(1.7) - PASSIVE_STIFFNESS_AT_FMAX).abs() < 1e-9);
+        // Tendon: zero at slack length, 1 at 4.9 % strain, linear beyond the toe.
+        assert_eq!(tendon_force_length(1.0), 0.0);
+        assert!((tendon_force_length(1.0 + TENDON_STRAIN_AT_FMAX) - 1.0).abs() < 1e-9);
+        assert!((tendon_force_length_slope(1.06) - TENDON_STIFFNESS_AT_FMAX).abs() < 1e-9);
+    }
+
+    #[test]
+    fn compliant_tendon_balances_tendon_and_fiber() {
+        let lopt = 0.05;
+        let alpha: f64 = 0.1;
+        for rho in [0.3, 1.1, 2.1] {
+            let p = MuscleParams {
+                max_force: 500.0,
+                optimal_fiber_length: lopt,
+                tendon_slack_length: rho * lopt,
+                fiber_height: lopt * alpha.sin(),
+                vmax: 10.0,
+            };
+            for ln in [0.8, 1.0, 1.2] {
+                let l_mt = p.tendon_slack_length + ln * lopt * alpha.cos();
+                for a in [0.01, 0.3, 1.0] {
+                    let eq = compliant_tendon_force(&p, l_mt, a);
+                    let rigid_parts = tendon_force(&p, l_mt, 0.0);
+                    let rigid = rigid_parts.total(a);
+                    // The tendon carries the force at its strain, and the fiber is shorter than
+                    // the rigid tendon's.
+                    let ft = p.max_force * tendon_force_length(1.0 + eq.tendon_strain);
+                    assert!((ft - eq.force).abs() < 1e-6 * p.max_force, "{rho} {ln} {a}");
+                    assert!(eq.fiber_length <= rigid_parts.fiber_length + 1e-12);
+                    assert!(eq.tendon_strain >= 0.0 && eq.tendon_strain < 0.06);
+                    // Geometry closes: l_mt = tendon + fiber along it.
+                    let lf = eq.fiber_length * lopt;
+                    let along = (lf * lf - p.fiber_height * p.fiber_height).sqrt();
+                    let back = p.tendon_slack_length * (1.0 + eq.tendon_strain) + along;
+                    assert!((back - l_mt).abs() < 1e-9);
+                    if rigid_parts.fiber_length <= 1.0 {
+                        assert!(eq.force <= rigid + 1e-9, "{rho} {ln} {a}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]
