@@ -131,6 +131,28 @@ fn bodies_above(model: &Model) -> Vec<Vec<usize>> {
 /// The activations in [0, 1] that best hold the posture of `data` at rest (its velocities are
 /// ignored; muscle forces are taken at zero speed), and what is left unbalanced.
 pub fn hold(model: &Model, data: &Data) -> Result<Hold, QpError> {
+    let (gain, passive): (Vec<f64>, Vec<f64>) = (0..model.num_muscles())
+        .map(|m| {
+            let params = crate::forward::muscle_params(model, m);
+            let parts = crate::muscle::tendon_parts(&params, data.muscle_length[m], 0.0);
+            (parts.gain, parts.passive)
+        })
+        .unzip();
+    hold_with_tendon_forces(model, data, &gain, &passive, 1e-9)
+}
+
+/// [`hold`] with the muscles' tendon forces given as `passive[m] + a gain[m]` (N) instead of the
+/// rigid-tendon forces at the posture's lengths (e.g. a compliant tendon linearized about a
+/// hold), and `effort` the weight of the sum of squared activations against the squared
+/// residual, relative to the mean squared column of the moment map (`hold` uses 1e-9, a
+/// whisper; about 1e-6 gives the least-effort hold while moving the residual by ~1e-5 N m).
+pub fn hold_with_tendon_forces(
+    model: &Model,
+    data: &Data,
+    gain: &[f64],
+    passive: &[f64],
+    effort: f64,
+) -> Result<Hold, QpError> {
     let nv = model.nv();
     let nm = model.num_muscles();
     let ns = model.springs.name.len();
@@ -145,24 +167,20 @@ pub fn hold(model: &Model, data: &Data) -> Result<Hold, QpError> {
     let mut qa = vec![0.0; nv];
     for m in 0..nm {
         let row = &data.length_jacobian[m * nv..(m + 1) * nv];
-        let params = crate::forward::muscle_params(model, m);
-        let parts = crate::muscle::tendon_parts(&params, data.muscle_length[m], 0.0);
         // A muscle pulls its path shorter: Q = -T dl/dq.
         q0.iter_mut()
             .zip(row)
-            .for_each(|(q, j)| *q -= parts.passive * j);
-        qa.iter_mut()
-            .zip(row)
-            .for_each(|(q, j)| *q = -parts.gain * j);
+            .for_each(|(q, j)| *q -= passive[m] * j);
+        qa.iter_mut().zip(row).for_each(|(q, j)| *q = -gain[m] * j);
         g.set_column(
             m,
             &DVector::from_vec(joint_moments_above(model, data, &qa, &above)),
         );
     }
     let m0 = DVector::from_vec(joint_moments_above(model, data, &q0, &above));
-    // A whisper of regularization makes the Hessian definite without moving a feasible optimum's
-    // residual above ~1e-7 N m.
-    let eps = 1e-9 * (1.0 + g.norm_squared() / nm as f64);
+    // With `hold`'s whisper (1e-9) the regularization makes the Hessian definite without moving
+    // a feasible optimum's residual above ~1e-7 N m.
+    let eps = effort * (1.0 + g.norm_squared() / nm as f64);
     let h = (g.transpose() * &g + DMatrix::identity(nm, nm) * eps) * 2.0;
     let lin = g.transpose() * &m0 * 2.0;
     let sol = solve_dense(

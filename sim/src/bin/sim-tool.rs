@@ -14,6 +14,22 @@
 //! muscles can hold the target posture at rest at all (`sim::statics`): the least moment
 //! residual over all activations in [0, 1], the joint where it is largest, and how many muscles
 //! that best effort saturates. Default: flexion from -30 to 30 in steps of 2.5, strength 1.
+//!
+//! `sim-tool curves` reads `{"active": [x, ...], "passive": [...], "velocity": [...],
+//! "tendon": [...]}` (any subset) on stdin and writes, per curve, `{"value": [...], "slope":
+//! [...]}` of the muscle's curves (`sim::muscle`) at those arguments.
+//!
+//! `sim-tool muscle-force` reads `{"muscle": {"max_force": N, "optimal_fiber_length": m,
+//! "tendon_slack_length": m, "pennation_deg": deg, "vmax": Lopt/s}, "samples": [[l_mt, v_mt, a],
+//! ...]}` and writes `{"rigid": [...], "fiber_length": [...], "compliant": [...],
+//! "compliant_fiber_length": [...]}`: the rigid-tendon force (N) at path length l_mt (m),
+//! lengthening speed v_mt (m/s) and activation a, and the compliant-tendon static equilibrium
+//! force at l_mt and a (speed ignored).
+//!
+//! `sim-tool tendon-effect [--force-scale S]` holds a set of spine targets with rigid tendons
+//! at least effort (`sim::statics`, sum of squared activations), then with compliant tendons (Millard's tendon curve, the hold re-solved
+//! until the activations settle), and prints per muscle group how the tendon changes the force
+//! at the rigid hold's activations and the activations of the hold.
 
 use std::collections::BTreeMap;
 use std::io::Read;
@@ -39,7 +55,8 @@ struct Postures {
 
 fn usage() -> ExitCode {
     eprintln!(
-        "usage: sim-tool (path-lengths | muscles | bench-step | reach) [--model NAME] [--steps N]\n\
+        "usage: sim-tool (path-lengths | muscles | bench-step | reach | curves | muscle-force | \
+         tendon-effect) [--model NAME] [--steps N]\n\
          \x20      reach: [--force-scale S] [--axis flexion|lateral|axial] [--from A] [--to B] [--step D]"
     );
     ExitCode::from(2)
@@ -105,6 +122,9 @@ fn main() -> ExitCode {
         "muscles" => muscles(&model),
         "bench-step" => bench_step(&model, steps),
         "reach" => reach_table(&model, &reach),
+        "curves" => curves(),
+        "muscle-force" => muscle_force(),
+        "tendon-effect" => tendon_effect(&model, reach.force_scale),
         _ => usage(),
     }
 }
@@ -264,6 +284,316 @@ fn reach_table(model: &sim::Model, r: &Reach) -> ExitCode {
             h.passive_norm,
             h.saturated,
             if held { "yes" } else { "no" }
+        );
+    }
+    ExitCode::SUCCESS
+}
+
+/// Stdin as JSON of type `T`, or the reason it is not.
+fn read_stdin<T: serde::de::DeserializeOwned>() -> Result<T, String> {
+    let mut text = String::new();
+    std::io::stdin()
+        .read_to_string(&mut text)
+        .map_err(|e| format!("cannot read stdin: {e}"))?;
+    serde_json::from_str(&text).map_err(|e| format!("bad input: {e}"))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CurveGrid {
+    #[serde(default)]
+    active: Vec<f64>,
+    #[serde(default)]
+    passive: Vec<f64>,
+    #[serde(default)]
+    velocity: Vec<f64>,
+    #[serde(default)]
+    tendon: Vec<f64>,
+}
+
+fn curves() -> ExitCode {
+    use sim::muscle as mu;
+    let grid: CurveGrid = match read_stdin() {
+        Ok(g) => g,
+        Err(e) => {
+            eprintln!("sim-tool: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let eval = |xs: &[f64], f: fn(f64) -> (f64, f64)| {
+        let (v, d): (Vec<f64>, Vec<f64>) = xs.iter().map(|&x| f(x)).unzip();
+        serde_json::json!({ "value": v, "slope": d })
+    };
+    let out = serde_json::json!({
+        "active": eval(&grid.active, mu::active_force_length_and_slope),
+        "passive": eval(&grid.passive, mu::passive_force_length_and_slope),
+        "velocity": eval(&grid.velocity, mu::force_velocity_and_slope),
+        "tendon": eval(&grid.tendon, mu::tendon_force_length_and_slope),
+    });
+    println!("{out}");
+    ExitCode::SUCCESS
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MuscleSpec {
+    max_force: f64,
+    optimal_fiber_length: f64,
+    tendon_slack_length: f64,
+    pennation_deg: f64,
+    vmax: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MuscleForceInput {
+    muscle: MuscleSpec,
+    samples: Vec<[f64; 3]>,
+}
+
+fn muscle_force() -> ExitCode {
+    let input: MuscleForceInput = match read_stdin() {
+        Ok(i) => i,
+        Err(e) => {
+            eprintln!("sim-tool: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let m = &input.muscle;
+    let positive = |x: f64| x.is_finite() && x > 0.0;
+    if !(positive(m.max_force)
+        && positive(m.optimal_fiber_length)
+        && positive(m.vmax)
+        && m.tendon_slack_length.is_finite()
+        && m.tendon_slack_length >= 0.0
+        && (0.0..90.0).contains(&m.pennation_deg))
+        || input.samples.iter().flatten().any(|x| !x.is_finite())
+    {
+        eprintln!("sim-tool: bad input: muscle parameters or samples out of range");
+        return ExitCode::FAILURE;
+    }
+    let p = sim::muscle::MuscleParams {
+        max_force: m.max_force,
+        optimal_fiber_length: m.optimal_fiber_length,
+        tendon_slack_length: m.tendon_slack_length,
+        fiber_height: m.optimal_fiber_length * m.pennation_deg.to_radians().sin(),
+        vmax: m.vmax,
+    };
+    let (mut rigid, mut lf, mut compliant, mut clf) = (vec![], vec![], vec![], vec![]);
+    for &[l_mt, v_mt, a] in &input.samples {
+        let t = sim::muscle::tendon_force(&p, l_mt, v_mt);
+        rigid.push(t.total(a));
+        lf.push(t.fiber_length);
+        let eq = sim::muscle::compliant_tendon_force(&p, l_mt, a);
+        compliant.push(eq.force);
+        clf.push(eq.fiber_length);
+    }
+    let out = serde_json::json!({
+        "rigid": rigid, "fiber_length": lf, "compliant": compliant, "compliant_fiber_length": clf,
+    });
+    println!("{out}");
+    ExitCode::SUCCESS
+}
+
+/// Per-group sums of `tendon-effect`.
+#[derive(Default, Clone)]
+struct GroupSums {
+    /// Rigid-hold active + passive force, N.
+    rigid: f64,
+    /// Compliant-tendon force at the rigid hold's activations, N.
+    compliant: f64,
+    /// Largest relative force change of one muscle carrying at least 1 % of its Fmax.
+    worst_force: f64,
+    /// Sum of activation x Fmax of the rigid hold and of the compliant hold, N.
+    effort_rigid: f64,
+    effort_compliant: f64,
+    /// Largest activation change of one muscle between the holds.
+    worst_activation: f64,
+    /// Largest fiber shortening by the tendon, optimal lengths.
+    worst_fiber_shift: f64,
+}
+
+/// Weight of the activations' squares in `tendon-effect`'s holds (least-effort holds; see
+/// `sim::statics::hold_with_tendon_forces`).
+const EFFORT: f64 = 1e-6;
+
+fn tendon_effect(model: &sim::Model, force_scale: f64) -> ExitCode {
+    use sim::env::spine::{SpineTarget, SpineTask};
+    use sim::muscle::{compliant_tendon_force, tendon_force};
+    if !(force_scale.is_finite() && force_scale > 0.0) {
+        return usage();
+    }
+    let mut scaled = model.clone();
+    scaled
+        .muscles
+        .max_force
+        .iter_mut()
+        .for_each(|f| *f *= force_scale);
+    let model = &scaled;
+    let Some(mut task) = SpineTask::new(model) else {
+        eprintln!("sim-tool: tendon-effect needs a model with bodies L1..L5");
+        return ExitCode::FAILURE;
+    };
+    let nm = model.num_muscles();
+    let mut targets = Vec::new();
+    for deg in [-30.0, -20.0, -10.0, -5.0, 5.0, 10.0, 20.0, 30.0] {
+        targets.push(SpineTarget {
+            flexion_deg: deg,
+            ..SpineTarget::default()
+        });
+    }
+    for deg in [-20.0, -10.0, 10.0, 20.0] {
+        targets.push(SpineTarget {
+            lateral_bending_deg: deg,
+            ..SpineTarget::default()
+        });
+    }
+    for deg in [-10.0, -5.0, 5.0, 10.0] {
+        targets.push(SpineTarget {
+            axial_rotation_deg: deg,
+            ..SpineTarget::default()
+        });
+    }
+    let mut sums = vec![GroupSums::default(); model.groups.len()];
+    println!(
+        "tendon-effect: muscle strength x{force_scale}; targets (flexion, lateral, axial deg)"
+    );
+    println!();
+    println!(
+        "| target | rigid residual N m | compliant residual N m | max activation rigid | \
+         max activation compliant |"
+    );
+    println!("|---|---:|---:|---:|---:|");
+    let mut held = 0;
+    for t in &targets {
+        task.set_target(model, *t);
+        let data = task.target_posture(model);
+        let (gain, passive): (Vec<f64>, Vec<f64>) = (0..nm)
+            .map(|m| {
+                let t = tendon_force(
+                    &sim::forward::muscle_params(model, m),
+                    data.muscle_length[m],
+                    0.0,
+                );
+                (t.active_per_activation, t.passive)
+            })
+            .unzip();
+        let rigid =
+            match sim::statics::hold_with_tendon_forces(model, &data, &gain, &passive, EFFORT) {
+                Ok(h) => h,
+                Err(e) => {
+                    eprintln!("sim-tool: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
+        let params: Vec<_> = (0..nm)
+            .map(|m| sim::forward::muscle_params(model, m))
+            .collect();
+        let lengths = &data.muscle_length;
+        // Compliant hold: secant linearization of each muscle's force in its activation about
+        // the previous hold, re-solved until the activations settle.
+        let mut a = rigid.activation.clone();
+        let mut compliant = rigid.clone();
+        for _ in 0..30 {
+            let mut gain = vec![0.0; nm];
+            let mut passive = vec![0.0; nm];
+            for m in 0..nm {
+                let p0 = compliant_tendon_force(&params[m], lengths[m], 0.0).force;
+                let ar = a[m].max(0.02);
+                let f = compliant_tendon_force(&params[m], lengths[m], ar).force;
+                passive[m] = p0;
+                gain[m] = (f - p0) / ar;
+            }
+            compliant = match sim::statics::hold_with_tendon_forces(
+                model, &data, &gain, &passive, EFFORT,
+            ) {
+                Ok(h) => h,
+                Err(e) => {
+                    eprintln!("sim-tool: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
+            let change = a
+                .iter()
+                .zip(&compliant.activation)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f64::max);
+            a.clone_from(&compliant.activation);
+            if change < 1e-6 {
+                break;
+            }
+        }
+        let max_of = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+        println!(
+            "| {:.0}, {:.0}, {:.0} | {:.2e} | {:.2e} | {:.3} | {:.3} |",
+            t.flexion_deg,
+            t.lateral_bending_deg,
+            t.axial_rotation_deg,
+            rigid.residual_norm,
+            compliant.residual_norm,
+            max_of(&rigid.activation),
+            max_of(&compliant.activation)
+        );
+        if !rigid.holdable(sim::statics::HOLD_TOLERANCE) {
+            continue;
+        }
+        held += 1;
+        for m in 0..nm {
+            let p = &params[m];
+            let g = &mut sums[model.muscles.group[m]];
+            let ar = rigid.activation[m];
+            let fr = tendon_force(p, lengths[m], 0.0);
+            let eq = compliant_tendon_force(p, lengths[m], ar);
+            let f_r = fr.total(ar);
+            g.rigid += f_r;
+            g.compliant += eq.force;
+            if f_r > 0.01 * p.max_force {
+                g.worst_force = g.worst_force.max((eq.force - f_r).abs() / f_r);
+            }
+            g.worst_fiber_shift = g.worst_fiber_shift.max(fr.fiber_length - eq.fiber_length);
+            g.effort_rigid += ar * p.max_force;
+            g.effort_compliant += compliant.activation[m] * p.max_force;
+            g.worst_activation = g.worst_activation.max((compliant.activation[m] - ar).abs());
+        }
+    }
+    println!();
+    println!(
+        "{held} of {} targets held with rigid tendons; per group over those holds:",
+        targets.len()
+    );
+    println!();
+    println!(
+        "| group | Ls/Lopt (median) | rigid force N | compliant force at the same activations | \
+         change | worst muscle | fiber shift Lopt (max) | effort rigid N | effort compliant | \
+         change | max activation change |"
+    );
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for (gi, g) in sums.iter().enumerate() {
+        let mut rho: Vec<f64> = (0..nm)
+            .filter(|&m| model.muscles.group[m] == gi)
+            .map(|m| model.muscles.tendon_slack_length[m] / model.muscles.optimal_fiber_length[m])
+            .collect();
+        rho.sort_by(f64::total_cmp);
+        let median = rho.get(rho.len() / 2).copied().unwrap_or(f64::NAN);
+        let pct = |x: f64, y: f64| {
+            if y > 0.0 {
+                format!("{:+.1} %", 100.0 * (x - y) / y)
+            } else {
+                "-".into()
+            }
+        };
+        println!(
+            "| {} | {median:.2} | {:.0} | {:.0} | {} | {:.1} % | {:.3} | {:.0} | {:.0} | {} | {:.3} |",
+            model.groups[gi].name,
+            g.rigid,
+            g.compliant,
+            pct(g.compliant, g.rigid),
+            100.0 * g.worst_force,
+            g.worst_fiber_shift,
+            g.effort_rigid,
+            g.effort_compliant,
+            pct(g.effort_compliant, g.effort_rigid),
+            g.worst_activation
         );
     }
     ExitCode::SUCCESS
