@@ -106,9 +106,7 @@ MUSCLES = [
 VMAX = 10.0
 
 
-def _opensim_muscle(
-    fmax: float, lopt: float, ls: float, alpha_deg: float, rigid: bool
-) -> tuple[Any, Any, Any]:
+def _opensim_muscle(fmax: float, lopt: float, ls: float, alpha_deg: float, rigid: bool) -> tuple[Any, Any, Any]:
     """A model with one Millard muscle from ground to a body on a slider: path length = q."""
     model = osim.Model()
     model.setGravity(osim.Vec3(0.0))
