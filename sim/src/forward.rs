@@ -4,7 +4,8 @@
 use nalgebra::Vector3;
 
 use crate::data::Data;
-use crate::muscle::{tendon_parts, MuscleParams};
+use crate::model::file::TendonModel;
+use crate::muscle::{compliant_tendon_parts, tendon_parts, MuscleParams};
 use crate::path::{compute_path, Link};
 use crate::Model;
 
@@ -80,7 +81,13 @@ pub fn forward(model: &Model, data: &mut Data) {
         let row = &data.length_jacobian[m * nv..(m + 1) * nv];
         let ldot: f64 = row.iter().zip(u.iter()).map(|(a, b)| a * b).sum();
         data.muscle_velocity[m] = ldot;
-        let parts = tendon_parts(&muscle_params(model, m), data.muscle_length[m], ldot);
+        let params = muscle_params(model, m);
+        let parts = match model.muscle_defaults.tendon {
+            TendonModel::Rigid => tendon_parts(&params, data.muscle_length[m], ldot),
+            TendonModel::Compliant => {
+                compliant_tendon_parts(&params, data.muscle_length[m], ldot, data.activation[m])
+            }
+        };
         data.muscle_active_gain[m] = parts.gain;
         data.muscle_passive_force[m] = parts.passive;
         data.muscle_force[m] = parts.force(data.activation[m]);

@@ -13,10 +13,12 @@
 //! comparisons and one cubic in the step; each table has as many pieces as keep it within 1e-9 of its Bezier.
 //!
 //! Velocities are normalized by vmax = `max_contraction_velocity` optimal lengths per second
-//! (negative = shortening). The tendon is rigid in the step: fiber length follows from the path
-//! length, the tendon slack length and the constant fiber height h = Lopt sin(alpha0).
-//! [`compliant_tendon_force`] gives the compliant-tendon static equilibrium (Millard's tendon
-//! force-length curve) for measuring what the rigid tendon changes.
+//! (negative = shortening). By default the tendon is rigid in the step: fiber length follows
+//! from the path length, the tendon slack length and the constant fiber height
+//! h = Lopt sin(alpha0). [`compliant_tendon_force`] gives the compliant-tendon static
+//! equilibrium (Millard's tendon force-length curve), and [`compliant_tendon_parts`] the step's
+//! quantities with that tendon, for models that choose it (`muscle_defaults.tendon =
+//! "compliant"`).
 
 use std::sync::OnceLock;
 
@@ -678,16 +680,66 @@ pub struct TendonEquilibrium {
     pub tendon_strain: f64,
 }
 
-/// Tendon force of a unit with a compliant tendon at rest (fiber velocity zero), activation `a`
-/// and path length `l_mt`: the fiber length where the tendon force
-/// `Fmax ft(l_T / Ls)` equals the fiber force along the tendon
-/// `Fmax (a fl(l) + fpe(l)) cos(alpha)`, with `l_mt = l_T + l_f cos(alpha)` and the fiber height
-/// constant. Solved by bisection on the fiber's length along the tendon (not for the step).
-/// Where several equilibria exist (fibers on the descending limb), the one with the longest
-/// fiber, closest to the rigid tendon's, is taken.
-pub fn compliant_tendon_force(p: &MuscleParams, l_mt: f64, a: f64) -> TendonEquilibrium {
+/// The fiber's length along the tendon (m) at the static equilibrium of a compliant-tendon unit
+/// at path length `l_mt` > slack length and activation `a`: where the tendon force
+/// `ft(l_T / Ls)` equals the fiber force along the tendon `(a fl(l) + fpe(l)) cos(alpha)`
+/// (normalized by Fmax), with `l_mt = l_T + l_f cos(alpha)` and the fiber height constant.
+/// Where several equilibria exist (fibers on the descending limb) the one with the longest fiber,
+/// closest to the rigid tendon's, is taken. Safeguarded Newton: the bracket always holds a sign
+/// change, Newton steps that leave it are replaced by bisection.
+fn equilibrium_along(p: &MuscleParams, l_mt: f64, a: f64) -> f64 {
     let ls = p.tendon_slack_length;
     let (h, lopt) = (p.fiber_height, p.optimal_fiber_length);
+    let t = tables();
+    // Residual (tendon minus fiber, normalized force) and its derivative in x.
+    let residual = |x: f64| {
+        let lf = (h * h + x * x).sqrt();
+        let (cos_a, ln) = (x / lf, lf / lopt);
+        let ((fl, dfl), (fpe, dfpe)) = (t.active.eval(ln), t.passive.eval(ln));
+        let (ft, dft) = t.tendon.eval((l_mt - x) / ls);
+        let fiber = (a * fl + fpe) * cos_a;
+        let dfiber =
+            (a * dfl + dfpe) * cos_a * cos_a / lopt + (a * fl + fpe) * h * h / (lf * lf * lf);
+        (ft - fiber, -dft / ls - dfiber)
+    };
+    // residual(x_max) = -fiber force <= 0 (the tendon at its slack length). Walk down from there
+    // until the residual turns positive: the bracket of the longest-fiber equilibrium.
+    let mut hi = l_mt - ls;
+    let mut lo = hi;
+    let step = 0.02 * (lopt + ls);
+    loop {
+        lo = (lo - step).max(0.0);
+        if residual(lo).0 > 0.0 || lo == 0.0 {
+            break;
+        }
+        hi = lo;
+    }
+    let mut x = 0.5 * (lo + hi);
+    for _ in 0..100 {
+        let (r, dr) = residual(x);
+        if r > 0.0 {
+            lo = x;
+        } else {
+            hi = x;
+        }
+        if r.abs() < 1e-13 || hi - lo < 1e-15 * (1.0 + l_mt) {
+            break;
+        }
+        let next = x - r / dr;
+        x = if dr < 0.0 && next > lo && next < hi {
+            next
+        } else {
+            0.5 * (lo + hi)
+        };
+    }
+    x
+}
+
+/// Tendon force of a unit with a compliant tendon at rest (fiber velocity zero), activation `a`
+/// and path length `l_mt`: Millard's equilibrium of tendon and fiber (see
+/// [`compliant_tendon_parts`]).
+pub fn compliant_tendon_force(p: &MuscleParams, l_mt: f64, a: f64) -> TendonEquilibrium {
+    let ls = p.tendon_slack_length;
     if ls <= 0.0 || l_mt <= ls {
         let rigid = tendon_force(p, l_mt, 0.0);
         return TendonEquilibrium {
@@ -696,44 +748,62 @@ pub fn compliant_tendon_force(p: &MuscleParams, l_mt: f64, a: f64) -> TendonEqui
             tendon_strain: 0.0,
         };
     }
-    let fiber = |x: f64| {
-        let lf = (h * h + x * x).sqrt();
-        let ln = lf / lopt;
-        (
-            (a * active_force_length(ln) + passive_force_length(ln)) * x / lf,
-            ln,
-        )
-    };
-    let residual = |x: f64| tendon_force_length((l_mt - x) / ls) - fiber(x).0;
-    // residual(hi) = -fiber force <= 0 (slack tendon). Walk down from the rigid solution until
-    // the residual turns positive, then bisect: the equilibrium with the longest fiber.
-    let mut hi = l_mt - ls;
-    let mut lo = hi;
-    let step = 0.01 * (lopt + ls);
-    loop {
-        lo = (lo - step).max(0.0);
-        if residual(lo) > 0.0 || lo == 0.0 {
-            break;
-        }
-        hi = lo;
-    }
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if residual(mid) > 0.0 {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-        if hi - lo < 1e-15 * (1.0 + l_mt) {
-            break;
-        }
-    }
-    let x = 0.5 * (lo + hi);
-    let (f, ln) = fiber(x);
+    let x = equilibrium_along(p, l_mt, a);
+    let h = p.fiber_height;
+    let lf = (h * h + x * x).sqrt();
+    let ln = lf / p.optimal_fiber_length;
     TendonEquilibrium {
-        force: p.max_force * f,
+        force: p.max_force * (a * active_force_length(ln) + passive_force_length(ln)) * (x / lf),
         fiber_length: ln,
         tendon_strain: (l_mt - x) / ls - 1.0,
+    }
+}
+
+/// [`TendonParts`] of a unit with a compliant tendon at path length `l_mt`, lengthening speed
+/// `v_mt` and activation `a` (quasi-static): the fiber sits at the static equilibrium of tendon
+/// and fiber at activation `a` ([`compliant_tendon_force`]); the path's speed is shared between
+/// tendon and fiber as between two springs in series (the fiber's share `kT / (kT + kF)`, kT and
+/// kF the tendon's and the fiber's stiffness along the path, at most 10), and the fiber's
+/// share of the speed sets the force-velocity factor. `gain` and `passive` are the active and
+/// passive fiber forces along the tendon at that fiber length, so `force(a)` is the tendon force
+/// at activation `a` (exact at rest); the length derivatives are the series stiffness's.
+pub fn compliant_tendon_parts(p: &MuscleParams, l_mt: f64, v_mt: f64, a: f64) -> TendonParts {
+    let ls = p.tendon_slack_length;
+    if ls <= 0.0 || l_mt <= ls {
+        return tendon_parts(p, l_mt, v_mt);
+    }
+    let x = equilibrium_along(p, l_mt, a);
+    let (h, lopt) = (p.fiber_height, p.optimal_fiber_length);
+    let t = tables();
+    let lf = (h * h + x * x).sqrt();
+    let cos_a = x / lf;
+    // d cos / dx and d ln / dx along the tendon.
+    let dcos = h * h / (lf * lf * lf);
+    let dln = cos_a / lopt;
+    let ln = lf / lopt;
+    let ((fl, dfl), (fpe, dfpe)) = (t.active.eval(ln), t.passive.eval(ln));
+    let kt = t.tendon.eval((l_mt - x) / ls).1 / ls;
+    let kf = (a * dfl + dfpe) * dln * cos_a + (a * fl + fpe) * dcos;
+    // Share of a path length change taken by the fiber (dx / dl_mt at equilibrium).
+    // Above 1 on the descending limb (the fiber's stiffness is negative); capped at 10 where the
+    // two stiffnesses nearly cancel.
+    let share = if kt > 0.0 {
+        kt / (kt + kf).max(0.1 * kt)
+    } else {
+        0.0
+    };
+    let vscale = 1.0 / (p.vmax * lopt);
+    let vn = v_mt * share * cos_a * vscale;
+    let (fv, dfv) = t.velocity.eval(vn);
+    let fm = p.max_force;
+    TendonParts {
+        gain: fm * fl * fv * cos_a,
+        passive: fm * fpe * cos_a,
+        gain_dl: fm * (dfl * dln * cos_a + fl * dcos) * fv * share
+            + fm * fl * cos_a * dfv * v_mt * share * share * dcos * vscale,
+        gain_dv: fm * fl * cos_a * dfv * share * cos_a * vscale,
+        passive_dl: fm * (dfpe * dln * cos_a + fpe * dcos) * share,
+        fiber_length: ln,
     }
 }
 
@@ -929,6 +999,42 @@ mod tests {
         assert_eq!(tendon_force_length(1.0), 0.0);
         assert!((tendon_force_length(1.0 + TENDON_STRAIN_AT_FMAX) - 1.0).abs() < 1e-9);
         assert!((tendon_force_length_slope(1.06) - TENDON_STIFFNESS_AT_FMAX).abs() < 1e-9);
+    }
+
+    #[test]
+    fn compliant_parts_agree_with_the_equilibrium_and_its_slope() {
+        let lopt = 0.05;
+        let p = MuscleParams {
+            max_force: 400.0,
+            optimal_fiber_length: lopt,
+            tendon_slack_length: 2.1 * lopt,
+            fiber_height: lopt * 0.1f64.sin(),
+            vmax: 10.0,
+        };
+        for ln in [0.7, 0.9, 1.0, 1.1, 1.3] {
+            let l = p.tendon_slack_length + ln * lopt;
+            for a in [0.0, 0.05, 0.4, 1.0] {
+                let parts = compliant_tendon_parts(&p, l, 0.0, a);
+                let eq = compliant_tendon_force(&p, l, a);
+                assert!((parts.force(a) - eq.force).abs() < 1e-9 * p.max_force);
+                // At rest the length derivative is the slope of the equilibrium force.
+                let e = 1e-7;
+                let fd = (compliant_tendon_force(&p, l + e, a).force
+                    - compliant_tendon_force(&p, l - e, a).force)
+                    / (2.0 * e);
+                let d = parts.force_dl(a);
+                assert!(
+                    (d - fd).abs() < 1e-4 * (1.0 + fd.abs()),
+                    "dT/dl {d} vs {fd} at {ln} {a}"
+                );
+                // Lengthening raises the force, shortening lowers it.
+                if a > 0.0 {
+                    let up = compliant_tendon_parts(&p, l, 0.05, a).force(a);
+                    let down = compliant_tendon_parts(&p, l, -0.05, a).force(a);
+                    assert!(down < parts.force(a) && parts.force(a) < up);
+                }
+            }
+        }
     }
 
     #[test]

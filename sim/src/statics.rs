@@ -17,6 +17,7 @@ use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
 
 use crate::fdat::qp::{solve_dense, QpError, QpOptions};
 use crate::kinematics::Pose;
+use crate::model::file::TendonModel;
 use crate::model::{BodyId, Model, SpringId};
 use crate::passive::{add_gravity, add_loads, add_spring_elastic};
 use crate::Data;
@@ -131,6 +132,14 @@ fn bodies_above(model: &Model) -> Vec<Vec<usize>> {
 /// The activations in [0, 1] that best hold the posture of `data` at rest (its velocities are
 /// ignored; muscle forces are taken at zero speed), and what is left unbalanced.
 pub fn hold(model: &Model, data: &Data) -> Result<Hold, QpError> {
+    match model.muscle_defaults.tendon {
+        TendonModel::Rigid => hold_rigid(model, data, 1e-9),
+        TendonModel::Compliant => hold_compliant(model, data, 1e-9),
+    }
+}
+
+/// [`hold_with_tendon_forces`] with rigid tendons.
+pub fn hold_rigid(model: &Model, data: &Data, effort: f64) -> Result<Hold, QpError> {
     let (gain, passive): (Vec<f64>, Vec<f64>) = (0..model.num_muscles())
         .map(|m| {
             let params = crate::forward::muscle_params(model, m);
@@ -138,14 +147,51 @@ pub fn hold(model: &Model, data: &Data) -> Result<Hold, QpError> {
             (parts.gain, parts.passive)
         })
         .unzip();
-    hold_with_tendon_forces(model, data, &gain, &passive, 1e-9)
+    hold_with_tendon_forces(model, data, &gain, &passive, effort)
+}
+
+/// [`hold_with_tendon_forces`] with compliant tendons (the static equilibrium of
+/// `muscle::compliant_tendon_force`, not linear in the activation): from the rigid hold, each
+/// muscle's force is replaced by its secant through activation 0 and the last hold's activation
+/// and the hold re-solved, until no activation moves by more than 1e-6 (at most 30 rounds); at
+/// that fixed point the forces are the compliant tendon's exactly.
+pub fn hold_compliant(model: &Model, data: &Data, effort: f64) -> Result<Hold, QpError> {
+    use crate::muscle::compliant_tendon_force;
+    let nm = model.num_muscles();
+    let params: Vec<_> = (0..nm)
+        .map(|m| crate::forward::muscle_params(model, m))
+        .collect();
+    let lengths = &data.muscle_length;
+    let passive: Vec<f64> = (0..nm)
+        .map(|m| compliant_tendon_force(&params[m], lengths[m], 0.0).force)
+        .collect();
+    let mut h = hold_rigid(model, data, effort)?;
+    let mut gain = vec![0.0; nm];
+    for _ in 0..30 {
+        for m in 0..nm {
+            let a = h.activation[m].max(0.02);
+            gain[m] = (compliant_tendon_force(&params[m], lengths[m], a).force - passive[m]) / a;
+        }
+        let next = hold_with_tendon_forces(model, data, &gain, &passive, effort)?;
+        let change = next
+            .activation
+            .iter()
+            .zip(&h.activation)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        h = next;
+        if change < 1e-6 {
+            break;
+        }
+    }
+    Ok(h)
 }
 
 /// [`hold`] with the muscles' tendon forces given as `passive[m] + a gain[m]` (N) instead of the
 /// rigid-tendon forces at the posture's lengths (e.g. a compliant tendon linearized about a
 /// hold), and `effort` the weight of the sum of squared activations against the squared
 /// residual, relative to the mean squared column of the moment map (`hold` uses 1e-9, a
-/// whisper; about 1e-6 gives the least-effort hold while moving the residual by ~1e-5 N m).
+/// whisper; 1e-7 gives the least-effort hold while moving the residual by ~1e-4 N m).
 pub fn hold_with_tendon_forces(
     model: &Model,
     data: &Data,

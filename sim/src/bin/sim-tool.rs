@@ -415,7 +415,7 @@ struct GroupSums {
 
 /// Weight of the activations' squares in `tendon-effect`'s holds (least-effort holds; see
 /// `sim::statics::hold_with_tendon_forces`).
-const EFFORT: f64 = 1e-6;
+const EFFORT: f64 = 1e-7;
 
 fn tendon_effect(model: &sim::Model, force_scale: f64) -> ExitCode {
     use sim::env::spine::{SpineTarget, SpineTask};
@@ -468,61 +468,19 @@ fn tendon_effect(model: &sim::Model, force_scale: f64) -> ExitCode {
     for t in &targets {
         task.set_target(model, *t);
         let data = task.target_posture(model);
-        let (gain, passive): (Vec<f64>, Vec<f64>) = (0..nm)
-            .map(|m| {
-                let t = tendon_force(
-                    &sim::forward::muscle_params(model, m),
-                    data.muscle_length[m],
-                    0.0,
-                );
-                (t.active_per_activation, t.passive)
-            })
-            .unzip();
-        let rigid =
-            match sim::statics::hold_with_tendon_forces(model, &data, &gain, &passive, EFFORT) {
-                Ok(h) => h,
-                Err(e) => {
-                    eprintln!("sim-tool: {e}");
-                    return ExitCode::FAILURE;
-                }
-            };
+        let solved = sim::statics::hold_rigid(model, &data, EFFORT)
+            .and_then(|r| Ok((r, sim::statics::hold_compliant(model, &data, EFFORT)?)));
+        let (rigid, compliant) = match solved {
+            Ok(h) => h,
+            Err(e) => {
+                eprintln!("sim-tool: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
         let params: Vec<_> = (0..nm)
             .map(|m| sim::forward::muscle_params(model, m))
             .collect();
         let lengths = &data.muscle_length;
-        // Compliant hold: secant linearization of each muscle's force in its activation about
-        // the previous hold, re-solved until the activations settle.
-        let mut a = rigid.activation.clone();
-        let mut compliant = rigid.clone();
-        for _ in 0..30 {
-            let mut gain = vec![0.0; nm];
-            let mut passive = vec![0.0; nm];
-            for m in 0..nm {
-                let p0 = compliant_tendon_force(&params[m], lengths[m], 0.0).force;
-                let ar = a[m].max(0.02);
-                let f = compliant_tendon_force(&params[m], lengths[m], ar).force;
-                passive[m] = p0;
-                gain[m] = (f - p0) / ar;
-            }
-            compliant = match sim::statics::hold_with_tendon_forces(
-                model, &data, &gain, &passive, EFFORT,
-            ) {
-                Ok(h) => h,
-                Err(e) => {
-                    eprintln!("sim-tool: {e}");
-                    return ExitCode::FAILURE;
-                }
-            };
-            let change = a
-                .iter()
-                .zip(&compliant.activation)
-                .map(|(x, y)| (x - y).abs())
-                .fold(0.0, f64::max);
-            a.clone_from(&compliant.activation);
-            if change < 1e-6 {
-                break;
-            }
-        }
         let max_of = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
         println!(
             "| {:.0}, {:.0}, {:.0} | {:.2e} | {:.2e} | {:.3} | {:.3} |",

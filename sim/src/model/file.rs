@@ -291,6 +291,21 @@ pub struct MuscleDefaults {
     pub max_contraction_velocity: f64,
     /// Multiplier on every `max_force` (1.0 = MyoTorso forces).
     pub force_scale: f64,
+    /// The tendon the step uses: `"rigid"` (default) or `"compliant"` (Millard's tendon curve,
+    /// quasi-static equilibrium; `sim::muscle::compliant_tendon_parts`).
+    pub tendon: TendonModel,
+}
+
+/// Which tendon the muscles have.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TendonModel {
+    /// Inextensible: the fiber takes the whole path length beyond the slack length.
+    #[default]
+    Rigid,
+    /// Millard's tendon force-length curve (4.9 % strain at Fmax); the fiber at the static
+    /// equilibrium of tendon and fiber.
+    Compliant,
 }
 
 impl Default for MuscleDefaults {
@@ -300,6 +315,7 @@ impl Default for MuscleDefaults {
             deactivation_time: 0.040,
             max_contraction_velocity: 10.0,
             force_scale: 1.0,
+            tendon: TendonModel::Rigid,
         }
     }
 }
