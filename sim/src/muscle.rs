@@ -309,13 +309,16 @@ impl BezierCurve {
     /// equal pieces, as many (a power of two, 16 to 4096) as keep the table within `tolerance`
     /// of the Bezier at the pieces' quarter points.
     pub fn table(&self, tolerance: f64) -> HermiteTable {
-        let n = self.segments.len();
-        let mut segment_start = Vec::with_capacity(n);
-        let mut segment_end = Vec::with_capacity(n);
-        let mut inv_h = Vec::with_capacity(n);
-        let mut offset = Vec::with_capacity(n + 1);
+        assert!(self.segments.len() <= MAX_SEGMENTS, "too many segments");
+        let mut segments = [TableSegment {
+            end: f64::INFINITY,
+            inv_h: 0.0,
+            base: 0.0,
+            last: 0,
+            first_f: 0.0,
+        }; MAX_SEGMENTS];
         let mut coef = Vec::new();
-        for s in &self.segments {
+        for (i, s) in self.segments.iter().enumerate() {
             let (a, b) = (s.x[0], s.x[5]);
             let mut pieces = 16;
             let local = loop {
@@ -334,23 +337,28 @@ impl BezierCurve {
                 }
                 pieces *= 2;
             };
-            segment_start.push(a);
-            segment_end.push(b);
-            inv_h.push(pieces as f64 / (b - a));
-            offset.push(coef.len());
+            let inv_h = pieces as f64 / (b - a);
+            let first = coef.len();
+            segments[i] = TableSegment {
+                end: if i + 1 == self.segments.len() {
+                    f64::INFINITY
+                } else {
+                    b
+                },
+                inv_h,
+                base: first as f64 - a * inv_h,
+                last: i32::try_from(first + pieces - 1).expect("table size"),
+                first_f: first as f64,
+            };
             coef.extend_from_slice(&local);
         }
-        offset.push(coef.len());
         let (lo, hi) = self.domain();
         HermiteTable {
             lo,
             hi,
             low: self.eval(lo),
             high: self.eval(hi),
-            segment_start,
-            segment_end,
-            inv_h,
-            offset,
+            segments,
             coef,
         }
     }
@@ -386,6 +394,24 @@ fn hermite_pieces(s: &Quintic, pieces: usize) -> Vec<[f64; 4]> {
     out
 }
 
+/// Most Bezier segments of one curve (the active force-length curve has 5).
+const MAX_SEGMENTS: usize = 5;
+
+/// Where one Bezier segment's pieces sit in a [`HermiteTable`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct TableSegment {
+    /// The segment's last abscissa (infinite for the last segment and unused slots).
+    end: f64,
+    /// Pieces per unit of x.
+    inv_h: f64,
+    /// `x inv_h + base` is the global piece index plus the position in the piece.
+    base: f64,
+    /// Index of the segment's last piece in `coef`.
+    last: i32,
+    /// Index of the first piece, as a float.
+    first_f: f64,
+}
+
 /// A curve as cubic Hermite pieces on knots uniform within each Bezier segment, straight lines
 /// outside the domain: what the step evaluates.
 #[derive(Debug, Clone, PartialEq)]
@@ -396,11 +422,7 @@ pub struct HermiteTable {
     low: (f64, f64),
     /// Value and slope at `hi`.
     high: (f64, f64),
-    segment_start: Vec<f64>,
-    segment_end: Vec<f64>,
-    inv_h: Vec<f64>,
-    /// Index of each segment's first piece in `coef` (and the total at the end).
-    offset: Vec<usize>,
+    segments: [TableSegment; MAX_SEGMENTS],
     /// `[c0, c1, c2, c3]` of `c0 + c1 t + c2 t^2 + c3 t^3`, t in [0, 1] across a piece.
     coef: Vec<[f64; 4]>,
 }
@@ -417,7 +439,7 @@ impl HermiteTable {
     }
 
     /// Value and slope at `x`.
-    #[inline]
+    #[inline(always)]
     pub fn eval(&self, x: f64) -> (f64, f64) {
         if x <= self.lo {
             return (self.low.0 + self.low.1 * (x - self.lo), self.low.1);
@@ -425,19 +447,20 @@ impl HermiteTable {
         if x >= self.hi {
             return (self.high.0 + self.high.1 * (x - self.hi), self.high.1);
         }
-        let last = self.segment_end.len() - 1;
-        let mut s = 0;
-        while s < last && x > self.segment_end[s] {
-            s += 1;
-        }
-        let r = (x - self.segment_start[s]) * self.inv_h[s];
-        let (first, end) = (self.offset[s], self.offset[s + 1]);
-        let k = (r as usize).min(end - first - 1);
+        // Which segment: how many segment ends lie below x (branch free).
+        let s = self.segments[..MAX_SEGMENTS - 1]
+            .iter()
+            .map(|g| usize::from(x > g.end))
+            .sum::<usize>();
+        let g = &self.segments[s.min(MAX_SEGMENTS - 1)];
+        // The piece, kept within the segment against rounding, and the position in it.
+        let r = (x * g.inv_h + g.base).max(g.first_f);
+        let k = (r as i32).min(g.last) as usize;
         let t = r - k as f64;
-        let c = &self.coef[first + k];
+        let c = &self.coef[k];
         (
             c[0] + t * (c[1] + t * (c[2] + t * c[3])),
-            (c[1] + t * (2.0 * c[2] + 3.0 * t * c[3])) * self.inv_h[s],
+            (c[1] + t * (2.0 * c[2] + 3.0 * t * c[3])) * g.inv_h,
         )
     }
 }
@@ -918,7 +941,10 @@ mod tests {
                 dv = dv.max((y - ye).abs());
                 ds = ds.max((d - de).abs() / (1.0 + de.abs()));
             }
-            println!("{name}: table vs Bezier: value {dv:.2e}, slope {ds:.2e}");
+            println!(
+                "{name}: {} pieces; table vs Bezier: value {dv:.2e}, slope {ds:.2e}",
+                curve.table(TABLE_TOLERANCE).len()
+            );
             assert!(dv < 1e-8, "{name}: table value off the Bezier by {dv}");
             assert!(ds < 1e-3, "{name}: table slope off the Bezier by {ds}");
         }
