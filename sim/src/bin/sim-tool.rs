@@ -9,6 +9,8 @@
 //! `sim-tool bench-step --model NAME --steps N` times N steps with varied excitations (resetting
 //! every 200 steps) and writes `{"steps": N, "us_per_step": ...}`.
 //!
+//! `--tendon rigid|compliant` (any command) overrides the model's `muscle_defaults.tendon`.
+//!
 //! `sim-tool reach [--force-scale S] [--axis flexion|lateral|axial] [--from A --to B --step D]`
 //! prints, for spine targets along one axis (degrees, L2..L5 taking their shares), whether the
 //! muscles can hold the target posture at rest at all (`sim::statics`): the least moment
@@ -56,7 +58,7 @@ struct Postures {
 fn usage() -> ExitCode {
     eprintln!(
         "usage: sim-tool (path-lengths | muscles | bench-step | reach | curves | muscle-force | \
-         tendon-effect) [--model NAME] [--steps N]\n\
+         tendon-effect) [--model NAME] [--steps N] [--tendon rigid|compliant]\n\
          \x20      reach: [--force-scale S] [--axis flexion|lateral|axial] [--from A] [--to B] [--step D]"
     );
     ExitCode::from(2)
@@ -76,6 +78,7 @@ fn main() -> ExitCode {
         to: 30.0,
         step: 2.5,
     };
+    let mut tendon = None;
     let mut i = 1;
     while i < args.len() {
         let number = |k: usize| args.get(k + 1).and_then(|v| v.parse::<f64>().ok());
@@ -90,6 +93,14 @@ fn main() -> ExitCode {
                     "--to" => reach.to = v,
                     _ => reach.step = v,
                 }
+                i += 2;
+            }
+            "--tendon" if i + 1 < args.len() => {
+                tendon = match args[i + 1].as_str() {
+                    "rigid" => Some(sim::model::file::TendonModel::Rigid),
+                    "compliant" => Some(sim::model::file::TendonModel::Compliant),
+                    _ => return usage(),
+                };
                 i += 2;
             }
             "--axis" if i + 1 < args.len() => {
@@ -110,13 +121,16 @@ fn main() -> ExitCode {
             _ => return usage(),
         }
     }
-    let model = match sim::model::builtin::load(&model_name) {
+    let mut model = match sim::model::builtin::load(&model_name) {
         Ok(m) => m,
         Err(e) => {
             eprintln!("sim-tool: {e}");
             return ExitCode::FAILURE;
         }
     };
+    if let Some(t) = tendon {
+        std::sync::Arc::make_mut(&mut model).muscle_defaults.tendon = t;
+    }
     match cmd.as_str() {
         "path-lengths" => path_lengths(&model),
         "muscles" => muscles(&model),
