@@ -19,12 +19,25 @@ import json
 import math
 import os
 import subprocess
+import tempfile
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-osim: Any = pytest.importorskip("opensim", reason="opensim is not installed (pip install -r tests/requirements.txt)")
+# OpenSim opens ./opensim.log when it is imported: import it from a scratch directory, and log
+# only warnings (it reports each curve parameter it adjusts).
+_cwd = os.getcwd()
+with tempfile.TemporaryDirectory() as _scratch:
+    os.chdir(_scratch)
+    try:
+        osim: Any = pytest.importorskip(
+            "opensim", reason="opensim is not installed (pip install -r tests/requirements.txt)"
+        )
+        osim.Logger.removeFileSink()
+    finally:
+        os.chdir(_cwd)
+osim.Logger.setLevelString("Warn")
 
 REPO = Path(__file__).resolve().parent.parent
 
