@@ -16,6 +16,7 @@
 use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
 
 use crate::kinematics::Pose;
+use crate::model::file::TendonModel;
 use crate::model::{BodyId, Model, SpringId};
 use crate::passive::{add_gravity, add_loads, add_spring_elastic};
 use crate::qp::{solve_dense, QpError, QpOptions};
@@ -131,6 +132,73 @@ fn bodies_above(model: &Model) -> Vec<Vec<usize>> {
 /// The activations in [0, 1] that best hold the posture of `data` at rest (its velocities are
 /// ignored; muscle forces are taken at zero speed), and what is left unbalanced.
 pub fn hold(model: &Model, data: &Data) -> Result<Hold, QpError> {
+    match model.muscle_defaults.tendon {
+        TendonModel::Rigid => hold_rigid(model, data, 1e-9),
+        TendonModel::Compliant => hold_compliant(model, data, 1e-9),
+    }
+}
+
+/// [`hold_with_tendon_forces`] with rigid tendons.
+pub fn hold_rigid(model: &Model, data: &Data, effort: f64) -> Result<Hold, QpError> {
+    let (gain, passive): (Vec<f64>, Vec<f64>) = (0..model.num_muscles())
+        .map(|m| {
+            let params = crate::forward::muscle_params(model, m);
+            let parts = crate::muscle::tendon_parts(&params, data.muscle_length[m], 0.0);
+            (parts.gain, parts.passive)
+        })
+        .unzip();
+    hold_with_tendon_forces(model, data, &gain, &passive, effort)
+}
+
+/// [`hold_with_tendon_forces`] with compliant tendons (the static equilibrium of
+/// `muscle::compliant_tendon_force`, not linear in the activation): from the rigid hold, each
+/// muscle's force is replaced by its secant through activation 0 and the last hold's activation
+/// and the hold re-solved, until no activation moves by more than 1e-6 (at most 30 rounds); at
+/// that fixed point the forces are the compliant tendon's exactly.
+pub fn hold_compliant(model: &Model, data: &Data, effort: f64) -> Result<Hold, QpError> {
+    use crate::muscle::compliant_tendon_force;
+    let nm = model.num_muscles();
+    let params: Vec<_> = (0..nm)
+        .map(|m| crate::forward::muscle_params(model, m))
+        .collect();
+    let lengths = &data.muscle_length;
+    let passive: Vec<f64> = (0..nm)
+        .map(|m| compliant_tendon_force(&params[m], lengths[m], 0.0).force)
+        .collect();
+    let mut h = hold_rigid(model, data, effort)?;
+    let mut gain = vec![0.0; nm];
+    for _ in 0..30 {
+        for m in 0..nm {
+            let a = h.activation[m].max(0.02);
+            gain[m] = (compliant_tendon_force(&params[m], lengths[m], a).force - passive[m]) / a;
+        }
+        let next = hold_with_tendon_forces(model, data, &gain, &passive, effort)?;
+        let change = next
+            .activation
+            .iter()
+            .zip(&h.activation)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        h = next;
+        if change < 1e-6 {
+            break;
+        }
+    }
+    Ok(h)
+}
+
+/// [`hold`] with the muscles' tendon forces given as `passive[m] + a gain[m]` (N) instead of the
+/// rigid-tendon forces at the posture's lengths (e.g. a compliant tendon linearized about a
+/// hold), and `effort` the weight of the sum of squared activations against the squared
+/// residual, relative to the mean squared column of the moment map (`hold` uses 1e-9, a
+/// whisper; 1e-7 gives the least-effort hold while moving the residual by ~1e-4 N m).
+pub fn hold_with_tendon_forces(
+    model: &Model,
+    data: &Data,
+    gain: &[f64],
+    passive: &[f64],
+    effort: f64,
+) -> Result<Hold, QpError> {
     let nv = model.nv();
     let nm = model.num_muscles();
     let ns = model.springs.name.len();
@@ -145,24 +213,20 @@ pub fn hold(model: &Model, data: &Data) -> Result<Hold, QpError> {
     let mut qa = vec![0.0; nv];
     for m in 0..nm {
         let row = &data.length_jacobian[m * nv..(m + 1) * nv];
-        let params = crate::forward::muscle_params(model, m);
-        let parts = crate::muscle::tendon_parts(&params, data.muscle_length[m], 0.0);
         // A muscle pulls its path shorter: Q = -T dl/dq.
         q0.iter_mut()
             .zip(row)
-            .for_each(|(q, j)| *q -= parts.passive * j);
-        qa.iter_mut()
-            .zip(row)
-            .for_each(|(q, j)| *q = -parts.gain * j);
+            .for_each(|(q, j)| *q -= passive[m] * j);
+        qa.iter_mut().zip(row).for_each(|(q, j)| *q = -gain[m] * j);
         g.set_column(
             m,
             &DVector::from_vec(joint_moments_above(model, data, &qa, &above)),
         );
     }
     let m0 = DVector::from_vec(joint_moments_above(model, data, &q0, &above));
-    // A whisper of regularization makes the Hessian definite without moving a feasible optimum's
-    // residual above ~1e-7 N m.
-    let eps = 1e-9 * (1.0 + g.norm_squared() / nm as f64);
+    // With `hold`'s whisper (1e-9) the regularization makes the Hessian definite without moving
+    // a feasible optimum's residual above ~1e-7 N m.
+    let eps = effort * (1.0 + g.norm_squared() / nm as f64);
     let h = (g.transpose() * &g + DMatrix::identity(nm, nm) * eps) * 2.0;
     let lin = g.transpose() * &m0 * 2.0;
     let sol = solve_dense(
