@@ -21,7 +21,13 @@ const NAMES: [&str; 5] = [
 
 fn trajectory(steps: usize) -> Vec<[Vec<f64>; 5]> {
     let model = sim::model::builtin::load("lumbar-spine").expect("model");
-    let params = SimParams::with_timestep(model.timestep);
+    let mut params = SimParams::with_timestep(model.timestep);
+    if let Some(v) = std::env::var("SIM_FD_STEP")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        params.fd_step = v;
+    }
     let mut data = Data::new(&model);
     let nm = model.num_muscles();
     let mut out = Vec::with_capacity(steps);
@@ -111,6 +117,31 @@ fn main() {
                     if bits_equal { " (bit-identical)" } else { "" }
                 );
             }
+            // How the difference grows along the trajectory (all quantities, each relative to
+            // its largest magnitude).
+            let scales: Vec<f64> = (0..NAMES.len())
+                .map(|qi| {
+                    old.iter()
+                        .flat_map(|s| s[qi].iter())
+                        .fold(f64::MIN_POSITIVE, |a, x| a.max(x.abs()))
+                })
+                .collect();
+            let at = |n: usize| {
+                (0..NAMES.len())
+                    .map(|qi| {
+                        old[n][qi]
+                            .iter()
+                            .zip(&traj[n][qi])
+                            .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()))
+                            / scales[qi]
+                    })
+                    .fold(0.0f64, f64::max)
+            };
+            let growth: Vec<String> = [0, 9, 99, 299, 599, 999]
+                .iter()
+                .map(|&n| format!("step {}: {:.2e}", n + 1, at(n)))
+                .collect();
+            println!("largest relative difference after {}", growth.join(", "));
             if worst > 1e-6 {
                 println!("FAIL: {worst:.3e} > 1e-6");
                 std::process::exit(1);

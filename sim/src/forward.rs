@@ -85,7 +85,16 @@ fn muscle_forces(model: &Model, data: &mut Data) {
     gather_velocity(model, data, &mut u);
     for m in 0..model.num_muscles() {
         let row = &data.length_jacobian[m * nv..(m + 1) * nv];
-        let ldot: f64 = row.iter().zip(u.iter()).map(|(a, b)| a * b).sum();
+        // J u over the touched blocks only (the row is zero elsewhere), in index order.
+        let mut ldot = 0.0;
+        let mut mask = data.touched[m];
+        while mask != 0 {
+            let b = 6 * mask.trailing_zeros() as usize;
+            for k in b..b + 6 {
+                ldot += row[k] * u[k];
+            }
+            mask &= mask - 1;
+        }
         data.muscle_velocity[m] = ldot;
         let parts = tendon_parts(&muscle_params(model, m), data.muscle_length[m], ldot);
         data.muscle_active_gain[m] = parts.gain;

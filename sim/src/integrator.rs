@@ -8,13 +8,13 @@
 //! (M - h D - h^2 K) du = h Q(x0, u0) + h^2 K u0,   u1 = u0 + du,   x1 = x0 (+) h u1
 //! ```
 //!
-//! K holds the frame-spring and load stiffness (finite differences of the elastic forces) and
+//! K holds the frame-spring and load stiffness (analytic derivatives of the elastic forces) and
 //! the muscles' `-dT/dl J^T J`; D holds the spring damping `-S^T W S` and the muscles'
 //! `-dT/dv J^T J`. The geometric stiffness of the muscle paths (dJ/dx) and of the gyroscopic
 //! term are left out of the matrix (they are evaluated exactly in Q). Activation advances first,
 //! with the exact first-order update, so the excitation acts through the new activation.
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{Matrix6, UnitQuaternion, Vector3};
 
 use crate::data::{Data, Divergence};
 use crate::forward::{forward, gather_velocity};
@@ -23,8 +23,8 @@ use crate::linalg::{lu_factor, lu_solve};
 use crate::model::{BodyId, Model, SpringId};
 use crate::muscle::activation_decay;
 use crate::passive::{
-    add_gravity, add_gyroscopic, add_loads, add_spring_elastic, spring_damping_world,
-    spring_twist_rows, world_inertia,
+    add_gravity, add_gyroscopic, add_loads, add_spring_elastic, analytic_stiffness_applies,
+    load_stiffness, spring_damping_world, spring_stiffness, spring_twist_rows, world_inertia,
 };
 use crate::SimParams;
 
@@ -203,10 +203,58 @@ fn assemble_spring_damping(
     }
 }
 
-/// Position stiffness of springs and body-fixed loads by forward differences:
-/// A -= h^2 K, rhs += h^2 K u0.
+/// Position stiffness K of springs and body-fixed loads: A -= h^2 K, rhs += h^2 K u0. Analytic
+/// ([`spring_stiffness`], [`load_stiffness`]) unless a spring or load acts on a kinematic body;
+/// then by forward differences of the elastic forces.
 #[inline(never)]
 fn assemble_elastic_stiffness(
+    model: &Model,
+    params: &SimParams,
+    data: &mut Data,
+    u0: &[f64],
+    a: &mut [f64],
+    rhs: &mut [f64],
+) {
+    if !analytic_stiffness_applies(model) {
+        return assemble_elastic_stiffness_fd(model, params, data, u0, a, rhs);
+    }
+    let h2 = params.timestep * params.timestep;
+    let nv = model.nv();
+    let mut add_block = |rk: usize, ck: usize, k: &Matrix6<f64>| {
+        for i in 0..6 {
+            let r = 6 * rk + i;
+            let mut acc = 0.0;
+            for j in 0..6 {
+                let col = 6 * ck + j;
+                let kij = k[(i, j)];
+                a[r * nv + col] -= h2 * kij;
+                acc += h2 * kij * u0[col];
+            }
+            rhs[r] += acc;
+        }
+    };
+    let sp = &model.springs;
+    for s in 0..sp.name.len() {
+        let k = spring_stiffness(model, &data.poses, SpringId(s));
+        let ends = [sp.child[s], sp.parent[s]].map(|b| model.bodies.dof_index[b.0]);
+        for (ri, rk) in ends.iter().enumerate() {
+            for (ci, ck) in ends.iter().enumerate() {
+                if let (Some(rk), Some(ck)) = (rk, ck) {
+                    add_block(*rk, *ck, &k[ri][ci]);
+                }
+            }
+        }
+    }
+    for l in 0..model.loads.len() {
+        if let Some(kb) = model.bodies.dof_index[model.loads[l].body.0] {
+            add_block(kb, kb, &load_stiffness(model, &data.poses, l));
+        }
+    }
+}
+
+/// [`assemble_elastic_stiffness`] by forward differences (step [`SimParams::fd_step`]) of the
+/// elastic forces, for models whose springs or loads act on kinematic bodies.
+fn assemble_elastic_stiffness_fd(
     model: &Model,
     params: &SimParams,
     data: &mut Data,
@@ -249,6 +297,11 @@ fn assemble_elastic_stiffness(
 }
 
 /// Muscles: Q += -T J^T; A += (h dT/dv + h^2 dT/dl) J^T J; rhs += -h^2 dT/dl ldot0 J^T.
+///
+/// Each muscle's row is non-zero only on the blocks of the bodies its path touches (one or two
+/// for most muscles). The rank-one update runs over those 6 x 6 blocks (fixed size, unrolled):
+/// diagonal blocks whole, off-diagonal ones only above the diagonal, into a symmetric scratch
+/// matrix that is added to A once, mirrored.
 #[inline(never)]
 fn assemble_muscles(
     model: &Model,
@@ -259,6 +312,8 @@ fn assemble_muscles(
     rhs: &mut [f64],
 ) {
     let nv = model.nv();
+    let mut sym = std::mem::take(&mut data.muscle_system);
+    sym.iter_mut().for_each(|x| *x = 0.0);
     for m in 0..model.num_muscles() {
         let v = data.muscle_velocity[m];
         let act = data.activation[m];
@@ -269,32 +324,57 @@ fn assemble_muscles(
         let row = &data.length_jacobian[m * nv..(m + 1) * nv];
         let w = h * t_v + h * h * t_l;
         let extra = -h * h * t_l * v;
-        // The touched blocks, gathered once (a path touches at most a few bodies).
-        let mut blocks = [0usize; 64];
-        let mut nb = 0;
-        let mut mask = data.touched[m];
-        while mask != 0 {
-            blocks[nb] = 6 * mask.trailing_zeros() as usize;
-            nb += 1;
-            mask &= mask - 1;
+        // Pairs of touched blocks (bi <= bj), straight from the mask's bits.
+        let mut mi = data.touched[m];
+        while mi != 0 {
+            let bi = 6 * mi.trailing_zeros() as usize;
+            let ri = block6(row, bi);
+            let qs: &mut [f64; 6] = (&mut q[bi..bi + 6]).try_into().expect("six");
+            let rs: &mut [f64; 6] = (&mut rhs[bi..bi + 6]).try_into().expect("six");
+            for k in 0..6 {
+                qs[k] -= t * ri[k];
+                rs[k] += extra * ri[k];
+            }
+            let mut mj = mi;
+            while mj != 0 {
+                let bj = 6 * mj.trailing_zeros() as usize;
+                add_outer6(&mut sym, nv, bi, bj, w, &ri, &block6(row, bj));
+                mj &= mj - 1;
+            }
+            mi &= mi - 1;
         }
-        let blocks = &blocks[..nb];
-        for &bi in blocks {
-            let ri: [f64; 6] = std::array::from_fn(|k| row[bi + k]);
-            for (k, ji) in ri.iter().enumerate() {
-                q[bi + k] -= t * ji;
-                rhs[bi + k] += extra * ji;
+    }
+    // Diagonal blocks as they are; blocks above the diagonal also mirrored below it.
+    for r in 0..nv {
+        for c in 0..nv {
+            let x = sym[r * nv + c];
+            a[r * nv + c] += x;
+            if c / 6 > r / 6 {
+                a[c * nv + r] += x;
             }
-            for &bj in blocks {
-                let rj: [f64; 6] = std::array::from_fn(|k| row[bj + k]);
-                for (k, ji) in ri.iter().enumerate() {
-                    let wji = w * ji;
-                    let arow = &mut a[(bi + k) * nv + bj..(bi + k) * nv + bj + 6];
-                    for (x, y) in arow.iter_mut().zip(&rj) {
-                        *x += wji * y;
-                    }
-                }
-            }
+        }
+    }
+    data.muscle_system = sym;
+}
+
+/// Entries `b..b + 6` of `row`.
+#[inline(always)]
+pub(crate) fn block6(row: &[f64], b: usize) -> [f64; 6] {
+    let mut out = [0.0; 6];
+    out.copy_from_slice(&row[b..b + 6]);
+    out
+}
+
+/// `s[r0 + k][c0 + l] += (w ri[k]) rj[l]` for the 6 x 6 block at (`r0`, `c0`) of the row-major
+/// `n`-column matrix `s`.
+#[inline(always)]
+fn add_outer6(s: &mut [f64], n: usize, r0: usize, c0: usize, w: f64, ri: &[f64; 6], rj: &[f64; 6]) {
+    for k in 0..6 {
+        let wk = w * ri[k];
+        let start = (r0 + k) * n + c0;
+        let dst: &mut [f64; 6] = (&mut s[start..start + 6]).try_into().expect("six");
+        for l in 0..6 {
+            dst[l] += wk * rj[l];
         }
     }
 }

@@ -1,11 +1,12 @@
 //! Passive forces: frame springs (elastic and damping), gravity, constant loads, and the
 //! gyroscopic term; plus their Jacobians for the implicit step.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Matrix6, Vector3};
 
 use crate::coords::{add_point_force, add_torque};
 use crate::kinematics::{spring_deflection, spring_frames, Pose};
-use crate::model::{file::CubicMoment, BodyId, LoadFrame, Model, SpringId};
+use crate::math::skew;
+use crate::model::{file::CubicMoment, BodyId, BodyKind, LoadFrame, Model, SpringId};
 
 /// Moment (N m) of an asymmetric cubic curve at angle `theta` (rad); the curve takes degrees.
 #[inline]
@@ -13,6 +14,30 @@ pub fn cubic_moment(c: &CubicMoment, theta: f64) -> f64 {
     let d = theta.to_degrees();
     let p = if d >= 0.0 { &c.positive } else { &c.negative };
     (p[0] * d * d + p[1] * d.abs() + p[2]) * d
+}
+
+/// Derivative of [`cubic_moment`] with respect to `theta` (N m / rad), on the branch that
+/// [`cubic_moment`] takes at `theta` (the positive one at exactly zero).
+#[inline]
+pub fn cubic_moment_slope(c: &CubicMoment, theta: f64) -> f64 {
+    let d = theta.to_degrees();
+    let p = if d >= 0.0 { &c.positive } else { &c.negative };
+    (3.0 * p[0] * d * d + 2.0 * p[1] * d.abs() + p[2]) * (180.0 / std::f64::consts::PI)
+}
+
+/// Inverse of the left Jacobian of SO(3) at rotation vector `phi`: for a small world-side
+/// rotation `delta`, `log(exp(delta) exp(phi)) = phi + J_l^{-1}(phi) delta + O(|delta|^2)`.
+pub fn so3_left_jacobian_inv(phi: &Vector3<f64>) -> Matrix3<f64> {
+    let t2 = phi.norm_squared();
+    // 1/t^2 - (1 + cos t) / (2 t sin t), with its series below 1e-4 rad (next term t^4/30240).
+    let c = if t2 < 1e-8 {
+        1.0 / 12.0 + t2 / 720.0
+    } else {
+        let t = t2.sqrt();
+        1.0 / t2 - (1.0 + t.cos()) / (2.0 * t * t.sin())
+    };
+    let s = skew(phi);
+    Matrix3::identity() - s * 0.5 + s * s * c
 }
 
 /// Elastic wrench of spring `s` on its child, in world coordinates, applied at the child's
@@ -45,6 +70,93 @@ pub fn add_spring_elastic(model: &Model, poses: &[Pose], s: SpringId, q: &mut [f
     add_torque(model, c, &m, q);
     add_point_force(model, poses, p, &o, &(-f), q);
     add_torque(model, p, &(-m), q);
+}
+
+/// Stiffness of spring `s`: `k[i][j]` is the derivative of the generalized force on body i
+/// (0: child, 1: parent; six rows, [force; moment about its centre of mass]) with respect to a
+/// small motion of body j (six columns: translation, then a world rotation about its centre of
+/// mass), all other poses fixed. Analytic: the derivative [`add_spring_elastic`] takes for
+/// dynamic bodies (a kinematic end's coupling is not differentiated; see
+/// [`analytic_stiffness_applies`]).
+pub fn spring_stiffness(model: &Model, poses: &[Pose], s: SpringId) -> [[Matrix6<f64>; 2]; 2] {
+    let sp = &model.springs;
+    let (p, c) = (sp.parent[s.0], sp.child[s.0]);
+    let (_, rpq, oc, _) = spring_frames(model, poses, s);
+    let (d, phi) = spring_deflection(model, poses, s);
+    let rp = rpq.to_rotation_matrix().into_inner();
+    let kd = &sp.stiffness[s.0];
+    let mc = &sp.moment[s.0];
+    let f = rp * (-kd.component_mul(&d));
+    let m = rp
+        * -Vector3::new(
+            cubic_moment(&mc[0], phi.x),
+            cubic_moment(&mc[1], phi.y),
+            cubic_moment(&mc[2], phi.z),
+        );
+    let slope = Vector3::new(
+        cubic_moment_slope(&mc[0], phi.x),
+        cubic_moment_slope(&mc[1], phi.y),
+        cubic_moment_slope(&mc[2], phi.z),
+    );
+    let st = rp * Matrix3::from_diagonal(kd) * rp.transpose();
+    let tt = rp * Matrix3::from_diagonal(&slope) * so3_left_jacobian_inv(&phi) * rp.transpose();
+    let com = |b: BodyId| poses[b.0].point(&model.bodies.com[b.0]);
+    let (xrc, xrp) = (skew(&(oc - com(c))), skew(&(oc - com(p))));
+    let (xf, xm) = (skew(&f), skew(&m));
+    let block = |lv: Matrix3<f64>, lw: Matrix3<f64>, av: Matrix3<f64>, aw: Matrix3<f64>| {
+        let mut b = Matrix6::zeros();
+        b.fixed_view_mut::<3, 3>(0, 0).copy_from(&lv);
+        b.fixed_view_mut::<3, 3>(0, 3).copy_from(&lw);
+        b.fixed_view_mut::<3, 3>(3, 0).copy_from(&av);
+        b.fixed_view_mut::<3, 3>(3, 3).copy_from(&aw);
+        b
+    };
+    // Child motion (v, w) moves the child attachment by v + w x r_c and turns the relative
+    // rotation by R_p^T w; parent motion moves the parent's material point there by
+    // v + w x r_p and also turns R_p (so the world force and moment turn with it).
+    let s_rc = st * xrc;
+    let s_rp = st * xrp;
+    let child_col = [
+        block(-st, s_rc, -xrc * st, xf * xrc + xrc * s_rc - tt),
+        block(st, -s_rc, xf + xrp * st, -xf * xrc - xrp * s_rc + tt),
+    ];
+    let lw = -xf - s_rp;
+    let parent_col = [
+        block(st, lw, xrc * st, xrc * lw - xm + tt),
+        block(-st, -lw, -xf - xrp * st, xrp * xf + xrp * s_rp + xm - tt),
+    ];
+    [[child_col[0], parent_col[0]], [child_col[1], parent_col[1]]]
+}
+
+/// Stiffness of load `l` on its own body (six rows and columns as in [`spring_stiffness`]); only
+/// the rotation columns are non-zero.
+pub fn load_stiffness(model: &Model, poses: &[Pose], l: usize) -> Matrix6<f64> {
+    let load = &model.loads[l];
+    let pose = &poses[load.body.0];
+    let rho = skew(&(pose.point(&load.point) - pose.point(&model.bodies.com[load.body.0])));
+    let mut k = Matrix6::zeros();
+    match load.frame {
+        LoadFrame::World => {
+            let xf = skew(&load.force);
+            k.fixed_view_mut::<3, 3>(3, 3).copy_from(&(xf * rho));
+        }
+        LoadFrame::Body => {
+            let xf = skew(&(pose.matrix * load.force));
+            k.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-xf));
+            k.fixed_view_mut::<3, 3>(3, 3)
+                .copy_from(&(xf * rho - rho * xf));
+        }
+    }
+    k
+}
+
+/// True when [`spring_stiffness`] and [`load_stiffness`] give the model's whole elastic stiffness:
+/// no spring or load acts on a kinematic body (whose coupling they do not differentiate).
+pub fn analytic_stiffness_applies(model: &Model) -> bool {
+    let kinematic = |b: BodyId| model.bodies.kind[b.0] == BodyKind::Kinematic;
+    let sp = &model.springs;
+    (0..sp.name.len()).all(|s| !kinematic(sp.parent[s]) && !kinematic(sp.child[s]))
+        && model.loads.iter().all(|l| !kinematic(l.body))
 }
 
 /// Add the loads acting on `body` (all bodies when `None`) to `q`.
