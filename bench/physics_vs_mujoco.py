@@ -1,19 +1,34 @@
 #!/usr/bin/env python3
-"""One 10 ms lumbar-spine step of this project against MuJoCo stepping MyoTorso, in the same run.
+"""One 10 ms lumbar-spine step of this project against MuJoCo and MyoSuite, in the same run.
 
 MuJoCo runs MyoTorso (210 muscles) at its 2 ms physics step, five steps per 10 ms control step,
 with random excitations; this project's step is timed by ``sim-tool bench-step`` (release build).
-Both run single-threaded on this machine, interleaved (ours, MuJoCo, ours, ...) so that a noisy
-neighbour hits both; the best of the repeats is reported for each, and their ratio.
+Rows, all in one run, interleaved per repeat (ours, MuJoCo, ...) so that a noisy neighbour hits
+every row; the best of the repeats is reported for each:
+
+- one core: ``sim-tool bench-step`` against MuJoCo's ``mj_step`` loop in this process;
+- all cores (``len(os.sched_getaffinity(0))``): one ``sim-tool bench-step`` process per core
+  against MuJoCo's threaded rollout (``mujoco.rollout``, one thread per core, one independent
+  MyoTorso trajectory per thread), as total 10 ms control steps per second;
+- MyoSuite ``myoTorsoPoseFixed-v0`` (PyPI ``myosuite``, which pins gymnasium < 1.3, so it runs
+  in a venv of its own given by ``--myosuite-venv`` or ``$MYOSUITE_VENV``; the rows are skipped
+  with a message when there is none): one env stepped in-process with random actions (its env
+  step is 10 ms: 5 x 2 ms), and the same env in gymnasium's ``AsyncVectorEnv`` with one worker
+  process per core (MyoSuite has no vectorization of its own).
 
     cargo build --release -p artisynth-sim --bin sim-tool
+    python3 -m venv /path/venv-myosuite && /path/venv-myosuite/bin/pip install myosuite
     .venv/bin/python bench/physics_vs_mujoco.py [--repeats 5] [--steps 2000]
+                                                [--myosuite-venv /path/venv-myosuite]
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
+import os
+import platform
 import subprocess
 import sys
 import time
@@ -22,14 +37,74 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "models" / "tools"))
 
+# Runs inside the MyoSuite venv: prints {"single_us": ..., "vector_us": ...} (us per env step;
+# for the vector env, wall time per batch step divided by the number of envs).
+MYOSUITE_SCRIPT = r"""
+import json, sys, time, warnings
+warnings.filterwarnings("ignore")
+import numpy as np
+from myosuite.utils import gym
 
-def mujoco_us_per_control_step(steps: int) -> float:
-    import mujoco
+env_id, steps, workers, which = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+rng = np.random.default_rng(0)
+out = {}
+if which == "single":
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    acts = rng.uniform(0.0, 0.1, size=(10,) + env.action_space.shape)
+    for n in range(20):
+        env.step(acts[n % 10])
+    ended = 0
+    start = time.perf_counter()
+    for n in range(steps):
+        _, _, term, trunc, _ = env.step(acts[n % 10])
+        if term or trunc:
+            ended += 1
+            env.reset()
+    out["ended"] = ended
+    out["us"] = (time.perf_counter() - start) * 1e6 / steps
+else:
+    import gymnasium
+    # Same-step autoreset: every env step of the timed loop is a physics step.
+    venv = gymnasium.vector.AsyncVectorEnv(
+        [lambda: gym.make(env_id) for _ in range(workers)], shared_memory=True,
+        autoreset_mode=gymnasium.vector.AutoresetMode.SAME_STEP,
+    )
+    venv.reset(seed=0)
+    acts = rng.uniform(0.0, 0.1, size=(10,) + venv.action_space.shape)
+    for n in range(10):
+        venv.step(acts[n % 10])
+    batches = max(1, steps // workers)
+    ended = 0
+    start = time.perf_counter()
+    for n in range(batches):
+        _, _, term, trunc, _ = venv.step(acts[n % 10])
+        ended += int(np.sum(term | trunc))
+    out["ended"] = ended
+    out["us"] = (time.perf_counter() - start) * 1e6 / (batches * workers)
+    venv.close()
+out["env_dt"] = 0.01
+print(json.dumps(out))
+"""
+
+
+def cores() -> int:
+    return len(os.sched_getaffinity(0))
+
+
+def myotorso_model():
     import myotorso
-    import numpy as np
 
     model = myotorso.load_model()
     model.opt.timestep = 0.002
+    return model
+
+
+def mujoco_us_per_control_step(steps: int) -> float:
+    import mujoco
+    import numpy as np
+
+    model = myotorso_model()
     data = mujoco.MjData(model)
     rng = np.random.default_rng(0)
     controls = rng.uniform(0.0, 0.1, size=(10, model.nu))
@@ -43,6 +118,36 @@ def mujoco_us_per_control_step(steps: int) -> float:
     return (time.perf_counter() - start) * 1e6 / steps
 
 
+def mujoco_rollout_us_per_control_step(steps: int, threads: int) -> float:
+    """Total wall time per 10 ms control step with ``threads`` trajectories rolled out at once
+    (``mujoco.rollout``, one thread each): ``threads`` x ``steps`` control steps in all, the
+    excitation held over each control step's five physics steps, every trajectory restarting
+    from the initial state every 200 control steps as the one-core loop does."""
+    import mujoco
+    import numpy as np
+    from mujoco import rollout
+
+    model = myotorso_model()
+    datas = [mujoco.MjData(model) for _ in range(threads)]
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, datas[0], state0, spec)
+    initial = np.tile(state0, (threads, 1))
+    rng = np.random.default_rng(0)
+    controls = rng.uniform(0.0, 0.1, size=(10, model.nu))
+    chunk = min(200, steps)
+    ctrl = np.repeat(controls[np.arange(chunk) % 10], 5, axis=0)  # (5 chunk, nu)
+    ctrl = np.tile(ctrl[None], (threads, 1, 1))
+    runner = rollout.Rollout(nthread=threads)
+    runner.rollout(model, datas, initial[:, :], ctrl[:, :5], skip_checks=False)  # warm-up
+    start = time.perf_counter()
+    done = 0
+    while done < steps:
+        runner.rollout(model, datas, initial, ctrl)
+        done += chunk
+    return (time.perf_counter() - start) * 1e6 / (done * threads)
+
+
 def ours_us_per_step(tool: Path, steps: int) -> float:
     out = subprocess.run(
         [str(tool), "bench-step", "--model", "lumbar-spine", "--steps", str(steps)],
@@ -51,22 +156,88 @@ def ours_us_per_step(tool: Path, steps: int) -> float:
     return float(json.loads(out.stdout)["us_per_step"])
 
 
+def ours_parallel_us_per_step(tool: Path, steps: int, procs: int) -> float:
+    """Total wall time per step with ``procs`` ``sim-tool bench-step`` processes at once."""
+    cmd = [str(tool), "bench-step", "--model", "lumbar-spine", "--steps", str(steps)]
+    start = time.perf_counter()
+    running = [subprocess.Popen(cmd, stdout=subprocess.DEVNULL) for _ in range(procs)]
+    for p in running:
+        if p.wait() != 0:
+            raise RuntimeError("sim-tool bench-step failed")
+    return (time.perf_counter() - start) * 1e6 / (steps * procs)
+
+
+def myosuite_python(venv: str | None) -> Path | None:
+    if not venv:
+        return None
+    py = Path(venv) / "bin" / "python"
+    return py if py.exists() else None
+
+
+def myosuite_us(py: Path, env_id: str, steps: int, workers: int, which: str) -> float:
+    out = subprocess.run(
+        [str(py), "-c", MYOSUITE_SCRIPT, env_id, str(steps), str(workers), which],
+        check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    return float(json.loads(out.stdout.strip().splitlines()[-1])["us"])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--steps", type=int, default=2000, help="control steps per repeat")
     parser.add_argument("--tool", type=Path, default=REPO / "target" / "release" / "sim-tool")
+    parser.add_argument("--myosuite-venv", default=os.environ.get("MYOSUITE_VENV"),
+                        help="venv with PyPI myosuite installed (default $MYOSUITE_VENV)")  # fmt: skip
+    parser.add_argument("--myosuite-env", default="myoTorsoPoseFixed-v0")
+    parser.add_argument("--myosuite-steps", type=int, default=400, help="env steps per repeat")
     args = parser.parse_args()
-    ours, theirs = [], []
+    import mujoco
+
+    n = cores()
+    py = myosuite_python(args.myosuite_venv)
+    if py is None:
+        print(
+            "MyoSuite rows skipped: no venv with myosuite (give --myosuite-venv PATH or "
+            "$MYOSUITE_VENV; create it with `python3 -m venv PATH && PATH/bin/pip install myosuite`)",
+            file=sys.stderr,
+        )
+    rows: dict[str, list[float]] = {}
+
+    def add(key: str, us: float) -> None:
+        rows.setdefault(key, []).append(us)
+
     for _ in range(args.repeats):
-        ours.append(ours_us_per_step(args.tool, args.steps))
-        theirs.append(mujoco_us_per_control_step(args.steps))
-    o, m = min(ours), min(theirs)
-    print(f"| simulator | model | us per 10 ms control step (best of {args.repeats}) |")
-    print("|---|---|---|")
-    print(f"| this project | lumbar-spine (210 muscles, 10 ms implicit step) | {o:.1f} |")
-    print(f"| MuJoCo {__import__('mujoco').__version__} | MyoTorso (210 muscles, 5 x 2 ms) | {m:.1f} |")
-    print(f"\nratio: this project is {m / o:.1f} times MuJoCo's speed (goal: 20)")
+        add("ours1", ours_us_per_step(args.tool, args.steps))
+        add("mj1", mujoco_us_per_control_step(args.steps))
+        add("oursN", ours_parallel_us_per_step(args.tool, args.steps, n))
+        add("mjN", mujoco_rollout_us_per_control_step(args.steps, n))
+        if py is not None:
+            add("myo1", myosuite_us(py, args.myosuite_env, args.myosuite_steps, 1, "single"))
+            add("myoN", myosuite_us(py, args.myosuite_env, args.myosuite_steps * n, n, "vector"))
+    best = {k: min(v) for k, v in rows.items()}
+    mjv = mujoco.__version__
+    when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    print(f"{when}, {platform.node()}, {platform.processor() or platform.machine()}, {n} cores "
+          f"(best of {args.repeats}, interleaved)\n")  # fmt: skip
+    print("| simulator | cores | us per 10 ms control step | control steps/s | ours is x times faster |")
+    print("|---|---:|---:|---:|---:|")
+
+    def line(what: str, key: str, c: int, ours: str) -> None:
+        if key not in best:
+            return
+        us = best[key]
+        ratio = "" if key.startswith("ours") else f"{us / best[ours]:.1f}"
+        print(f"| {what} | {c} | {us:.1f} | {1e6 / us:,.0f} | {ratio} |")
+
+    line("this project, lumbar-spine (210 muscles, one 10 ms implicit step)", "ours1", 1, "ours1")
+    line(f"MuJoCo {mjv}, MyoTorso (210 muscles, 5 x 2 ms), mj_step loop", "mj1", 1, "ours1")
+    line(f"MyoSuite {args.myosuite_env}, one env in-process", "myo1", 1, "ours1")
+    line(f"this project, {n} sim-tool processes", "oursN", n, "oursN")
+    line(f"MuJoCo {mjv}, MyoTorso, mujoco.rollout with {n} threads", "mjN", n, "oursN")
+    line(f"MyoSuite {args.myosuite_env}, gymnasium AsyncVectorEnv, {n} workers", "myoN", n, "oursN")
+    print(f"\nratio against MuJoCo: {best['mj1'] / best['ours1']:.1f} on one core, "
+          f"{best['mjN'] / best['oursN']:.1f} on {n} cores (goal: 20)")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -9,25 +9,25 @@ steps=${2:-400}
 out=$(mktemp /tmp/callgrind.step.XXXXXX)
 valgrind --tool=callgrind --callgrind-out-file="$out" --toggle-collect='sim::integrator::step*' \
     "$tool" bench-step --model lumbar-spine --steps "$steps" >/dev/null 2>&1
-callgrind_annotate --inclusive=yes --threshold=100 "$out" 2>/dev/null |
+# A function's inclusive cost is split over entries "FILE:FUNCTION" (FILE being each source file
+# whose code was inlined into it); the entry of the file it is called as holds the whole cost,
+# so take the largest entry per function name.
+callgrind_annotate --inclusive=yes --threshold=100 --show-percs=no "$out" 2>/dev/null |
     awk -v steps="$steps" '
-    /PROGRAM TOTALS/ { gsub(",", "", $1); total = $1 }
-    /:sim::/ && /\[/ {
+    /PROGRAM TOTALS/ { gsub(",", "", $1); total = $1; next }
+    $1 ~ /^[0-9,]+$/ && $2 ~ /:/ {
         n = $1; gsub(",", "", n)
-        name = $0; sub(/.*:sim::/, "sim::", name); sub(/ \[.*/, "", name)
-        if (!(name in seen)) { seen[name] = 1; order[++k] = name; val[name] = n }
-    }
-    /:(exp|tanh|__expm1_fma|__memset[a-z0-9_]*|memcpy[a-z0-9_@.]*|__memmove[a-z0-9_]*|log|sincos|atan2|acos|asin|sqrt)[@ ]/ {
-        n = $1; gsub(",", "", n)
-        name = $0; sub(/.*:/, "", name); sub(/ \[.*/, "", name)
-        if (!(name in seen)) { seen[name] = 1; order[++k] = name; val[name] = n }
+        name = $2; sub(/^[^:]*:/, "", name)
+        if (name !~ /^(sim::|exp|tanh|__expm1|__memset|__memmove|memcpy|log|sincos|__sincos|atan2|__ieee754|acos|asin)/) next
+        if (!(name in val)) order[++k] = name
+        if (n + 0 > val[name] + 0) val[name] = n
     }
     END {
-        printf "| function (inclusive) | instructions per step | share |\n|---|---:|---:|\n"
         for (i = 1; i <= k; i++) {
             nm = order[i]
-            printf "| `%s` | %d | %.1f %% |\n", nm, val[nm] / steps, 100 * val[nm] / total
+            if (val[nm] / steps < 500) continue
+            printf "%d\t| `%s` | %d | %.1f %% |\n", val[nm], nm, val[nm] / steps, 100 * val[nm] / total
         }
-        printf "| total per step | %d | 100 %% |\n", total / steps
-    }'
+        printf "%d\t| total per step | %d | 100 %% |\n", total + 1, total / steps
+    }' | sort -n -r | cut -f2- | { printf "| function (inclusive) | instructions per step | share |\n|---|---:|---:|\n"; cat; }
 rm -f "$out"

@@ -18,8 +18,10 @@ use nalgebra::{Matrix6, UnitQuaternion, Vector3};
 
 use crate::data::{Data, Divergence};
 use crate::forward::{forward, gather_velocity};
+use crate::kinematics::spring_frames;
 use crate::kinematics::Pose;
-use crate::linalg::{lu_factor, lu_solve};
+use crate::linalg::{lu_factor_dispatch, lu_solve};
+use crate::math::skew;
 use crate::model::{BodyId, Model, SpringId};
 use crate::muscle::activation_decay;
 use crate::passive::{
@@ -144,8 +146,87 @@ fn add_explicit_forces(model: &Model, data: &Data, q: &mut [f64]) {
 
 /// Spring damping: Q += -S^T W S u0, A += h S^T W S. The twist rows are non-zero only on the
 /// blocks of the spring's two bodies.
+///
+/// For springs between dynamic (or fixed) bodies, S is `sign [I, -[r]x; 0, I]` on each end's
+/// block (r from the end's centre of mass to the child attachment; sign + for the child, - for
+/// the parent), so the products are formed by 3 x 3 blocks; springs on a kinematic body take
+/// the general twist rows of [`spring_twist_rows`].
 #[inline(never)]
 fn assemble_spring_damping(
+    model: &Model,
+    h: f64,
+    data: &Data,
+    u0: &[f64],
+    a: &mut [f64],
+    q: &mut [f64],
+) {
+    if !analytic_stiffness_applies(model) {
+        return assemble_spring_damping_rows(model, h, data, u0, a, q);
+    }
+    let nv = model.nv();
+    let sp = &model.springs;
+    for s in 0..sp.name.len() {
+        let sid = SpringId(s);
+        let (_, _, oc, _) = spring_frames(model, &data.poses, sid);
+        let (ct, cr) = spring_damping_world(model, &data.poses, sid);
+        // (dof offset, sign, r) of each dynamic end.
+        let mut ends = [(0usize, 0.0f64, Vector3::zeros()); 2];
+        let mut ne = 0;
+        for (b, sign) in [(sp.child[s], 1.0), (sp.parent[s], -1.0)] {
+            if let Some(k) = model.bodies.dof_index[b.0] {
+                ends[ne] = (
+                    6 * k,
+                    sign,
+                    oc - data.poses[b.0].point(&model.bodies.com[b.0]),
+                );
+                ne += 1;
+            }
+        }
+        let ends = &ends[..ne];
+        // Relative twist at the attachment, then W times it.
+        let mut lin = Vector3::zeros();
+        let mut ang = Vector3::zeros();
+        for &(o, sign, r) in ends {
+            let v = Vector3::new(u0[o], u0[o + 1], u0[o + 2]);
+            let w = Vector3::new(u0[o + 3], u0[o + 4], u0[o + 5]);
+            lin += (v + w.cross(&r)) * sign;
+            ang += w * sign;
+        }
+        let (wl, wa) = (ct * lin, cr * ang);
+        for &(o, sign, r) in ends {
+            let ql = wl * sign;
+            let qa = (r.cross(&wl) + wa) * sign;
+            for i in 0..3 {
+                q[o + i] -= ql[i];
+                q[o + 3 + i] -= qa[i];
+            }
+        }
+        for &(o1, s1, r1) in ends {
+            let x1 = skew(&r1);
+            for &(o2, s2, r2) in ends {
+                let x2 = skew(&r2);
+                let g = h * s1 * s2;
+                let ct_x2 = ct * x2;
+                let blocks = [
+                    (0, 0, ct),
+                    (0, 3, -ct_x2),
+                    (3, 0, x1 * ct),
+                    (3, 3, cr - x1 * ct_x2),
+                ];
+                for (bi, bj, m) in blocks {
+                    for i in 0..3 {
+                        for j in 0..3 {
+                            a[(o1 + bi + i) * nv + o2 + bj + j] += g * m[(i, j)];
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// [`assemble_spring_damping`] through the general twist rows (springs on kinematic bodies).
+fn assemble_spring_damping_rows(
     model: &Model,
     h: f64,
     data: &Data,
@@ -311,6 +392,38 @@ fn assemble_muscles(
     q: &mut [f64],
     rhs: &mut [f64],
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above).
+        unsafe { assemble_muscles_avx(model, h, data, a, q, rhs) };
+        return;
+    }
+    assemble_muscles_inline(model, h, data, a, q, rhs);
+}
+
+/// [`assemble_muscles`] built for AVX: the same separate multiplies and adds, so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn assemble_muscles_avx(
+    model: &Model,
+    h: f64,
+    data: &mut Data,
+    a: &mut [f64],
+    q: &mut [f64],
+    rhs: &mut [f64],
+) {
+    assemble_muscles_inline(model, h, data, a, q, rhs);
+}
+
+#[inline(always)]
+fn assemble_muscles_inline(
+    model: &Model,
+    h: f64,
+    data: &mut Data,
+    a: &mut [f64],
+    q: &mut [f64],
+    rhs: &mut [f64],
+) {
     let nv = model.nv();
     let mut sym = std::mem::take(&mut data.muscle_system);
     sym.iter_mut().for_each(|x| *x = 0.0);
@@ -463,7 +576,7 @@ pub fn step(
     let clipped = advance_activation(model, params, data, excitation);
     assemble(model, params, data);
     let nv = model.nv();
-    let ok = lu_factor(&mut data.system, nv, &mut data.pivots);
+    let ok = lu_factor_dispatch(&mut data.system, nv, &mut data.pivots);
     if !ok {
         data.divergence = Some(Divergence::Singular);
         return Ok(StepInfo {
