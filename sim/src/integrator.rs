@@ -20,7 +20,7 @@ use crate::data::{Data, Divergence};
 use crate::forward::{forward, gather_velocity};
 use crate::kinematics::spring_frames;
 use crate::kinematics::Pose;
-use crate::linalg::{lu_factor_dispatch, lu_solve};
+use crate::linalg::{lu_factor, lu_solve};
 use crate::math::skew;
 use crate::model::{BodyId, Model, SpringId};
 use crate::muscle::activation_decay;
@@ -490,6 +490,24 @@ fn add_outer6(s: &mut [f64], n: usize, r0: usize, c0: usize, w: f64, ri: &[f64; 
             dst[l] += wk * rj[l];
         }
     }
+}
+
+/// [`lu_factor`] built for AVX when the CPU has it (detected at run time), else the portable
+/// build: the same separate multiplies and subtractions in the same order, so the same bits.
+#[inline(never)]
+fn lu_factor_dispatch(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above).
+        return unsafe { lu_factor_avx(a, n, piv) };
+    }
+    lu_factor(a, n, piv)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn lu_factor_avx(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
+    lu_factor(a, n, piv)
 }
 
 /// Position-dependent forces that involve `body`: the springs attached to it and the loads on it.

@@ -2,7 +2,9 @@
 //! linear systems of the implicit step; no allocation, so `step` allocates nothing.
 
 /// Factor the row-major `n x n` matrix `a` in place (L unit-lower, U upper) and record the row
-/// pivots. Returns false when the matrix is singular or not finite.
+/// pivots. Returns false when the matrix is singular or not finite. Always inlined, so that a
+/// caller built for wider vectors (the step's AVX build) gets the row updates that wide.
+#[inline(always)]
 pub fn lu_factor(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
     for k in 0..n {
         let mut p = k;
@@ -94,59 +96,4 @@ mod tests {
         let mut nan = [f64::NAN, 0.0, 0.0, 1.0];
         assert!(!lu_factor(&mut nan, 2, &mut piv));
     }
-}
-
-/// [`lu_factor`] compiled for AVX when the CPU has it (detected at run time), else the portable
-/// build. The same separate multiplies and subtractions in the same order, so the same bits.
-pub fn lu_factor_dispatch(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: the CPU supports AVX (checked just above).
-        return unsafe { lu_factor_avx(a, n, piv) };
-    }
-    lu_factor(a, n, piv)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-unsafe fn lu_factor_avx(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
-    lu_factor_inline(a, n, piv)
-}
-
-/// The body of [`lu_factor`], inlined into each build of [`lu_factor_dispatch`].
-#[inline(always)]
-fn lu_factor_inline(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
-    for k in 0..n {
-        let mut p = k;
-        let mut best = a[k * n + k].abs();
-        for i in k + 1..n {
-            let v = a[i * n + k].abs();
-            if v > best {
-                best = v;
-                p = i;
-            }
-        }
-        if !(best.is_finite() && best > 0.0) {
-            return false;
-        }
-        piv[k] = p;
-        if p != k {
-            for j in 0..n {
-                a.swap(k * n + j, p * n + j);
-            }
-        }
-        let inv = 1.0 / a[k * n + k];
-        let (upper, lower) = a.split_at_mut((k + 1) * n);
-        let pivot_tail = &upper[k * n + k + 1..k * n + n];
-        for row in lower.chunks_exact_mut(n) {
-            let f = row[k] * inv;
-            row[k] = f;
-            if f != 0.0 {
-                for (x, y) in row[k + 1..].iter_mut().zip(pivot_tail) {
-                    *x -= f * y;
-                }
-            }
-        }
-    }
-    true
 }
