@@ -97,6 +97,9 @@ pub struct ForceMap {
     com: Vec<Vector3<f64>>,
     /// Per coupling, its [`CouplingFrame`], `[n_couplings]`.
     coupling: Vec<CouplingFrame>,
+    /// Per body, its first generalized velocity when it is dynamic (the direct path of
+    /// [`ForceMap::add`]), `[n_bodies]`.
+    dynamic_offset: Vec<Option<usize>>,
 }
 
 impl ForceMap {
@@ -108,6 +111,12 @@ impl ForceMap {
                 (Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
                 model.couplings.len()
             ],
+            dynamic_offset: (0..model.bodies.name.len())
+                .map(|b| match model.bodies.kind[b] {
+                    BodyKind::Dynamic => model.bodies.dof_index[b].map(|k| 6 * k),
+                    _ => None,
+                })
+                .collect(),
         }
     }
 
@@ -131,6 +140,18 @@ impl ForceMap {
         f: &Vector3<f64>,
         q: &mut [f64],
     ) {
+        if let Some(o) = self.dynamic_offset[body.0] {
+            // The dynamic-body case of `map_point_force`, without its look-ups.
+            let t = (r - self.com[body.0]).cross(f);
+            let qs: &mut [f64; 6] = (&mut q[o..o + 6]).try_into().expect("six");
+            qs[0] += f.x;
+            qs[1] += f.y;
+            qs[2] += f.z;
+            qs[3] += t.x;
+            qs[4] += t.y;
+            qs[5] += t.z;
+            return;
+        }
         let com = |b: BodyId| self.com[b.0];
         let frame = |i: usize| self.coupling[i];
         map_point_force(model, &com, &frame, body, r, f, q);

@@ -35,7 +35,7 @@ pub fn path_update(model: &Model, data: &mut Data) {
         let row = &mut data.length_jacobian[m * nv..(m + 1) * nv];
         row.iter_mut().for_each(|x| *x = 0.0);
         for i in start..start + count.saturating_sub(1) {
-            let (a, b) = (data.path_points[i], data.path_points[i + 1]);
+            let (a, b) = (&data.path_points[i], &data.path_points[i + 1]);
             // A segment between two points of one rigid body pulls that body against itself:
             // its force and moment cancel exactly, so it adds nothing to the Jacobian.
             if a.link != Link::Straight || a.body == b.body {
