@@ -380,9 +380,9 @@ fn assemble_elastic_stiffness_fd(
 /// Muscles: Q += -T J^T; A += (h dT/dv + h^2 dT/dl) J^T J; rhs += -h^2 dT/dl ldot0 J^T.
 ///
 /// Each muscle's row is non-zero only on the blocks of the bodies its path touches (one or two
-/// for most muscles). The rank-one update runs over those 6 x 6 blocks (fixed size, unrolled):
-/// diagonal blocks whole, off-diagonal ones only above the diagonal, into a symmetric scratch
-/// matrix that is added to A once, mirrored.
+/// for most muscles). The rank-one update runs over those 6 x 6 blocks (fixed size, unrolled),
+/// only on and above the diagonal, into a symmetric scratch matrix that is added to A once,
+/// mirrored.
 #[inline(never)]
 fn assemble_muscles(
     model: &Model,
@@ -448,7 +448,8 @@ fn assemble_muscles_inline(
                 qs[k] -= t * ri[k];
                 rs[k] += extra * ri[k];
             }
-            let mut mj = mi;
+            add_outer6_upper(&mut sym, nv, bi, w, &ri);
+            let mut mj = mi & (mi - 1);
             while mj != 0 {
                 let bj = 6 * mj.trailing_zeros() as usize;
                 add_outer6(&mut sym, nv, bi, bj, w, &ri, &block6(row, bj));
@@ -457,17 +458,29 @@ fn assemble_muscles_inline(
             mi &= mi - 1;
         }
     }
-    // Diagonal blocks as they are; blocks above the diagonal also mirrored below it.
+    // The upper triangle, mirrored below the diagonal.
     for r in 0..nv {
-        for c in 0..nv {
+        a[r * nv + r] += sym[r * nv + r];
+        for c in r + 1..nv {
             let x = sym[r * nv + c];
             a[r * nv + c] += x;
-            if c / 6 > r / 6 {
-                a[c * nv + r] += x;
-            }
+            a[c * nv + r] += x;
         }
     }
     data.muscle_system = sym;
+}
+
+/// The upper triangle (column >= row) of `add_outer6(s, n, b, b, w, x, x)`.
+#[inline(always)]
+fn add_outer6_upper(s: &mut [f64], n: usize, b: usize, w: f64, x: &[f64; 6]) {
+    for k in 0..6 {
+        let wk = w * x[k];
+        let start = (b + k) * n + b;
+        let dst: &mut [f64; 6] = (&mut s[start..start + 6]).try_into().expect("six");
+        for l in k..6 {
+            dst[l] += wk * x[l];
+        }
+    }
 }
 
 /// Entries `b..b + 6` of `row`.
