@@ -17,9 +17,10 @@ every row; the best of the repeats is reported for each:
   process per core (MyoSuite has no vectorization of its own).
 
     cargo build --release -p artisynth-sim --bin sim-tool
-    python3 -m venv /path/venv-myosuite && /path/venv-myosuite/bin/pip install myosuite
+    python3 -m venv /path/venv-myosuite  # once && /path/venv-myosuite/bin/pip install myosuite
     .venv/bin/python bench/physics_vs_mujoco.py [--repeats 5] [--steps 2000]
                                                 [--myosuite-venv /path/venv-myosuite]
+                                                [--baseline-tool /path/to/older/sim-tool]
 """
 
 from __future__ import annotations
@@ -187,6 +188,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--steps", type=int, default=2000, help="control steps per repeat")
     parser.add_argument("--tool", type=Path, default=REPO / "target" / "release" / "sim-tool")
+    parser.add_argument("--baseline-tool", type=Path,
+                        help="another sim-tool build (e.g. before a change) timed in the same run")  # fmt: skip
     parser.add_argument("--myosuite-venv", default=os.environ.get("MYOSUITE_VENV"),
                         help="venv with PyPI myosuite installed (default $MYOSUITE_VENV)")  # fmt: skip
     parser.add_argument("--myosuite-env", default="myoTorsoPoseFixed-v0")
@@ -209,6 +212,8 @@ def main() -> None:
 
     for _ in range(args.repeats):
         add("ours1", ours_us_per_step(args.tool, args.steps))
+        if args.baseline_tool is not None:
+            add("base1", ours_us_per_step(args.baseline_tool, args.steps))
         add("mj1", mujoco_us_per_control_step(args.steps))
         add("oursN", ours_parallel_us_per_step(args.tool, args.steps, n))
         add("mjN", mujoco_rollout_us_per_control_step(args.steps, n))
@@ -227,10 +232,11 @@ def main() -> None:
         if key not in best:
             return
         us = best[key]
-        ratio = "" if key.startswith("ours") else f"{us / best[ours]:.1f}"
+        ratio = "" if key.startswith("ours") else f"{us / best[ours]:.2f}"
         print(f"| {what} | {c} | {us:.1f} | {1e6 / us:,.0f} | {ratio} |")
 
     line("this project, lumbar-spine (210 muscles, one 10 ms implicit step)", "ours1", 1, "ours1")
+    line(f"this project, baseline build {args.baseline_tool}", "base1", 1, "ours1")
     line(f"MuJoCo {mjv}, MyoTorso (210 muscles, 5 x 2 ms), mj_step loop", "mj1", 1, "ours1")
     line(f"MyoSuite {args.myosuite_env}, one env in-process", "myo1", 1, "ours1")
     line(f"this project, {n} sim-tool processes", "oursN", n, "oursN")
