@@ -6,6 +6,8 @@
 //! relative difference per quantity (each relative to that quantity's largest magnitude over the
 //! whole trajectory), failing when one is over 1e-6. Used to check that a change of the step's
 //! arithmetic (e.g. analytic Jacobians for finite differences) does not change the trajectory.
+//! `SIM_FD_STEP=X` sets `SimParams::fd_step` (used only by models on the finite-difference
+//! stiffness path).
 use std::io::{BufRead, Write};
 
 use sim::{Data, SimParams};

@@ -6,9 +6,10 @@
 pub struct SimParams {
     /// Time step, s. Default: the model file's `timestep` (10 ms for both shipped models).
     pub timestep: f64,
-    /// Relative finite-difference step for the frame-spring stiffness Jacobians (rad or m).
-    /// Default 1e-6: the springs are smooth, and forward differences at this step agree with
-    /// central ones to about 1e-6 relative.
+    /// Finite-difference step (rad or m) for the elastic stiffness of models whose springs or
+    /// loads act on kinematic bodies; other models (both shipped ones) use the analytic
+    /// stiffness and ignore it. Default 1e-6: the springs are smooth, and forward differences at
+    /// this step agree with central ones to about 1e-6 relative.
     pub fd_step: f64,
     /// A body speed (m/s) or angular speed (rad/s) above this marks the simulation as diverged.
     /// Default 1e3: physiological spine motion stays below 10 rad/s.
