@@ -36,7 +36,7 @@ pub fn path_update(model: &Model, data: &mut Data) {
         let row = &mut data.length_jacobian[m * nv..(m + 1) * nv];
         row.iter_mut().for_each(|x| *x = 0.0);
         for i in start..start + count.saturating_sub(1) {
-            let (a, b) = (data.path_points[i], data.path_points[i + 1]);
+            let (a, b) = (&data.path_points[i], &data.path_points[i + 1]);
             // A segment between two points of one rigid body pulls that body against itself:
             // its force and moment cancel exactly, so it adds nothing to the Jacobian.
             if a.link != Link::Straight || a.body == b.body {
@@ -86,7 +86,16 @@ fn muscle_forces(model: &Model, data: &mut Data) {
     gather_velocity(model, data, &mut u);
     for m in 0..model.num_muscles() {
         let row = &data.length_jacobian[m * nv..(m + 1) * nv];
-        let ldot: f64 = row.iter().zip(u.iter()).map(|(a, b)| a * b).sum();
+        // J u over the touched blocks only (the row is zero elsewhere), in index order.
+        let mut ldot = 0.0;
+        let mut mask = data.touched[m];
+        while mask != 0 {
+            let b = 6 * mask.trailing_zeros() as usize;
+            for k in b..b + 6 {
+                ldot += row[k] * u[k];
+            }
+            mask &= mask - 1;
+        }
         data.muscle_velocity[m] = ldot;
         let params = muscle_params(model, m);
         let parts = match model.muscle_defaults.tendon {

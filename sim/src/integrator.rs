@@ -8,23 +8,25 @@
 //! (M - h D - h^2 K) du = h Q(x0, u0) + h^2 K u0,   u1 = u0 + du,   x1 = x0 (+) h u1
 //! ```
 //!
-//! K holds the frame-spring and load stiffness (finite differences of the elastic forces) and
+//! K holds the frame-spring and load stiffness (analytic derivatives of the elastic forces) and
 //! the muscles' `-dT/dl J^T J`; D holds the spring damping `-S^T W S` and the muscles'
 //! `-dT/dv J^T J`. The geometric stiffness of the muscle paths (dJ/dx) and of the gyroscopic
 //! term are left out of the matrix (they are evaluated exactly in Q). Activation advances first,
 //! with the exact first-order update, so the excitation acts through the new activation.
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{Matrix6, UnitQuaternion, Vector3};
 
 use crate::data::{Data, Divergence};
 use crate::forward::{forward, gather_velocity};
+use crate::kinematics::spring_frames;
 use crate::kinematics::Pose;
 use crate::linalg::{lu_factor, lu_solve};
+use crate::math::skew;
 use crate::model::{BodyId, Model, SpringId};
 use crate::muscle::activation_decay;
 use crate::passive::{
-    add_gravity, add_gyroscopic, add_loads, add_spring_elastic, spring_damping_world,
-    spring_twist_rows, world_inertia,
+    add_gravity, add_gyroscopic, add_loads, add_spring_elastic, analytic_stiffness_applies,
+    load_stiffness, spring_damping_world, spring_stiffness, spring_twist_rows, world_inertia,
 };
 use crate::SimParams;
 
@@ -144,8 +146,87 @@ fn add_explicit_forces(model: &Model, data: &Data, q: &mut [f64]) {
 
 /// Spring damping: Q += -S^T W S u0, A += h S^T W S. The twist rows are non-zero only on the
 /// blocks of the spring's two bodies.
+///
+/// For springs between dynamic (or fixed) bodies, S is `sign [I, -[r]x; 0, I]` on each end's
+/// block (r from the end's centre of mass to the child attachment; sign + for the child, - for
+/// the parent), so the products are formed by 3 x 3 blocks; springs on a kinematic body take
+/// the general twist rows of [`spring_twist_rows`].
 #[inline(never)]
 fn assemble_spring_damping(
+    model: &Model,
+    h: f64,
+    data: &Data,
+    u0: &[f64],
+    a: &mut [f64],
+    q: &mut [f64],
+) {
+    if !analytic_stiffness_applies(model) {
+        return assemble_spring_damping_rows(model, h, data, u0, a, q);
+    }
+    let nv = model.nv();
+    let sp = &model.springs;
+    for s in 0..sp.name.len() {
+        let sid = SpringId(s);
+        let (_, _, oc, _) = spring_frames(model, &data.poses, sid);
+        let (ct, cr) = spring_damping_world(model, &data.poses, sid);
+        // (dof offset, sign, r) of each dynamic end.
+        let mut ends = [(0usize, 0.0f64, Vector3::zeros()); 2];
+        let mut ne = 0;
+        for (b, sign) in [(sp.child[s], 1.0), (sp.parent[s], -1.0)] {
+            if let Some(k) = model.bodies.dof_index[b.0] {
+                ends[ne] = (
+                    6 * k,
+                    sign,
+                    oc - data.poses[b.0].point(&model.bodies.com[b.0]),
+                );
+                ne += 1;
+            }
+        }
+        let ends = &ends[..ne];
+        // Relative twist at the attachment, then W times it.
+        let mut lin = Vector3::zeros();
+        let mut ang = Vector3::zeros();
+        for &(o, sign, r) in ends {
+            let v = Vector3::new(u0[o], u0[o + 1], u0[o + 2]);
+            let w = Vector3::new(u0[o + 3], u0[o + 4], u0[o + 5]);
+            lin += (v + w.cross(&r)) * sign;
+            ang += w * sign;
+        }
+        let (wl, wa) = (ct * lin, cr * ang);
+        for &(o, sign, r) in ends {
+            let ql = wl * sign;
+            let qa = (r.cross(&wl) + wa) * sign;
+            for i in 0..3 {
+                q[o + i] -= ql[i];
+                q[o + 3 + i] -= qa[i];
+            }
+        }
+        for &(o1, s1, r1) in ends {
+            let x1 = skew(&r1);
+            for &(o2, s2, r2) in ends {
+                let x2 = skew(&r2);
+                let g = h * s1 * s2;
+                let ct_x2 = ct * x2;
+                let blocks = [
+                    (0, 0, ct),
+                    (0, 3, -ct_x2),
+                    (3, 0, x1 * ct),
+                    (3, 3, cr - x1 * ct_x2),
+                ];
+                for (bi, bj, m) in blocks {
+                    for i in 0..3 {
+                        for j in 0..3 {
+                            a[(o1 + bi + i) * nv + o2 + bj + j] += g * m[(i, j)];
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// [`assemble_spring_damping`] through the general twist rows (springs on kinematic bodies).
+fn assemble_spring_damping_rows(
     model: &Model,
     h: f64,
     data: &Data,
@@ -203,10 +284,58 @@ fn assemble_spring_damping(
     }
 }
 
-/// Position stiffness of springs and body-fixed loads by forward differences:
-/// A -= h^2 K, rhs += h^2 K u0.
+/// Position stiffness K of springs and body-fixed loads: A -= h^2 K, rhs += h^2 K u0. Analytic
+/// ([`spring_stiffness`], [`load_stiffness`]) unless a spring or load acts on a kinematic body;
+/// then by forward differences of the elastic forces.
 #[inline(never)]
 fn assemble_elastic_stiffness(
+    model: &Model,
+    params: &SimParams,
+    data: &mut Data,
+    u0: &[f64],
+    a: &mut [f64],
+    rhs: &mut [f64],
+) {
+    if !analytic_stiffness_applies(model) {
+        return assemble_elastic_stiffness_fd(model, params, data, u0, a, rhs);
+    }
+    let h2 = params.timestep * params.timestep;
+    let nv = model.nv();
+    let mut add_block = |rk: usize, ck: usize, k: &Matrix6<f64>| {
+        for i in 0..6 {
+            let r = 6 * rk + i;
+            let mut acc = 0.0;
+            for j in 0..6 {
+                let col = 6 * ck + j;
+                let kij = k[(i, j)];
+                a[r * nv + col] -= h2 * kij;
+                acc += h2 * kij * u0[col];
+            }
+            rhs[r] += acc;
+        }
+    };
+    let sp = &model.springs;
+    for s in 0..sp.name.len() {
+        let k = spring_stiffness(model, &data.poses, SpringId(s));
+        let ends = [sp.child[s], sp.parent[s]].map(|b| model.bodies.dof_index[b.0]);
+        for (ri, rk) in ends.iter().enumerate() {
+            for (ci, ck) in ends.iter().enumerate() {
+                if let (Some(rk), Some(ck)) = (rk, ck) {
+                    add_block(*rk, *ck, &k[ri][ci]);
+                }
+            }
+        }
+    }
+    for l in 0..model.loads.len() {
+        if let Some(kb) = model.bodies.dof_index[model.loads[l].body.0] {
+            add_block(kb, kb, &load_stiffness(model, &data.poses, l));
+        }
+    }
+}
+
+/// [`assemble_elastic_stiffness`] by forward differences (step [`SimParams::fd_step`]) of the
+/// elastic forces, for models whose springs or loads act on kinematic bodies.
+fn assemble_elastic_stiffness_fd(
     model: &Model,
     params: &SimParams,
     data: &mut Data,
@@ -249,6 +378,11 @@ fn assemble_elastic_stiffness(
 }
 
 /// Muscles: Q += -T J^T; A += (h dT/dv + h^2 dT/dl) J^T J; rhs += -h^2 dT/dl ldot0 J^T.
+///
+/// Each muscle's row is non-zero only on the blocks of the bodies its path touches (one or two
+/// for most muscles). The rank-one update runs over those 6 x 6 blocks (fixed size, unrolled),
+/// only on and above the diagonal, into a symmetric scratch matrix that is added to A once,
+/// mirrored.
 #[inline(never)]
 fn assemble_muscles(
     model: &Model,
@@ -258,7 +392,41 @@ fn assemble_muscles(
     q: &mut [f64],
     rhs: &mut [f64],
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above).
+        unsafe { assemble_muscles_avx(model, h, data, a, q, rhs) };
+        return;
+    }
+    assemble_muscles_inline(model, h, data, a, q, rhs);
+}
+
+/// [`assemble_muscles`] built for AVX: the same separate multiplies and adds, so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn assemble_muscles_avx(
+    model: &Model,
+    h: f64,
+    data: &mut Data,
+    a: &mut [f64],
+    q: &mut [f64],
+    rhs: &mut [f64],
+) {
+    assemble_muscles_inline(model, h, data, a, q, rhs);
+}
+
+#[inline(always)]
+fn assemble_muscles_inline(
+    model: &Model,
+    h: f64,
+    data: &mut Data,
+    a: &mut [f64],
+    q: &mut [f64],
+    rhs: &mut [f64],
+) {
     let nv = model.nv();
+    let mut sym = std::mem::take(&mut data.muscle_system);
+    sym.iter_mut().for_each(|x| *x = 0.0);
     for m in 0..model.num_muscles() {
         let v = data.muscle_velocity[m];
         let act = data.activation[m];
@@ -269,34 +437,90 @@ fn assemble_muscles(
         let row = &data.length_jacobian[m * nv..(m + 1) * nv];
         let w = h * t_v + h * h * t_l;
         let extra = -h * h * t_l * v;
-        // The touched blocks, gathered once (a path touches at most a few bodies).
-        let mut blocks = [0usize; 64];
-        let mut nb = 0;
-        let mut mask = data.touched[m];
-        while mask != 0 {
-            blocks[nb] = 6 * mask.trailing_zeros() as usize;
-            nb += 1;
-            mask &= mask - 1;
-        }
-        let blocks = &blocks[..nb];
-        for &bi in blocks {
-            let ri: [f64; 6] = std::array::from_fn(|k| row[bi + k]);
-            for (k, ji) in ri.iter().enumerate() {
-                q[bi + k] -= t * ji;
-                rhs[bi + k] += extra * ji;
+        // Pairs of touched blocks (bi <= bj), straight from the mask's bits.
+        let mut mi = data.touched[m];
+        while mi != 0 {
+            let bi = 6 * mi.trailing_zeros() as usize;
+            let ri = block6(row, bi);
+            let qs: &mut [f64; 6] = (&mut q[bi..bi + 6]).try_into().expect("six");
+            let rs: &mut [f64; 6] = (&mut rhs[bi..bi + 6]).try_into().expect("six");
+            for k in 0..6 {
+                qs[k] -= t * ri[k];
+                rs[k] += extra * ri[k];
             }
-            for &bj in blocks {
-                let rj: [f64; 6] = std::array::from_fn(|k| row[bj + k]);
-                for (k, ji) in ri.iter().enumerate() {
-                    let wji = w * ji;
-                    let arow = &mut a[(bi + k) * nv + bj..(bi + k) * nv + bj + 6];
-                    for (x, y) in arow.iter_mut().zip(&rj) {
-                        *x += wji * y;
-                    }
-                }
+            add_outer6_upper(&mut sym, nv, bi, w, &ri);
+            let mut mj = mi & (mi - 1);
+            while mj != 0 {
+                let bj = 6 * mj.trailing_zeros() as usize;
+                add_outer6(&mut sym, nv, bi, bj, w, &ri, &block6(row, bj));
+                mj &= mj - 1;
             }
+            mi &= mi - 1;
         }
     }
+    // The upper triangle, mirrored below the diagonal.
+    for r in 0..nv {
+        a[r * nv + r] += sym[r * nv + r];
+        for c in r + 1..nv {
+            let x = sym[r * nv + c];
+            a[r * nv + c] += x;
+            a[c * nv + r] += x;
+        }
+    }
+    data.muscle_system = sym;
+}
+
+/// The upper triangle (column >= row) of `add_outer6(s, n, b, b, w, x, x)`.
+#[inline(always)]
+fn add_outer6_upper(s: &mut [f64], n: usize, b: usize, w: f64, x: &[f64; 6]) {
+    for k in 0..6 {
+        let wk = w * x[k];
+        let start = (b + k) * n + b;
+        let dst: &mut [f64; 6] = (&mut s[start..start + 6]).try_into().expect("six");
+        for l in k..6 {
+            dst[l] += wk * x[l];
+        }
+    }
+}
+
+/// Entries `b..b + 6` of `row`.
+#[inline(always)]
+pub(crate) fn block6(row: &[f64], b: usize) -> [f64; 6] {
+    let mut out = [0.0; 6];
+    out.copy_from_slice(&row[b..b + 6]);
+    out
+}
+
+/// `s[r0 + k][c0 + l] += (w ri[k]) rj[l]` for the 6 x 6 block at (`r0`, `c0`) of the row-major
+/// `n`-column matrix `s`.
+#[inline(always)]
+fn add_outer6(s: &mut [f64], n: usize, r0: usize, c0: usize, w: f64, ri: &[f64; 6], rj: &[f64; 6]) {
+    for k in 0..6 {
+        let wk = w * ri[k];
+        let start = (r0 + k) * n + c0;
+        let dst: &mut [f64; 6] = (&mut s[start..start + 6]).try_into().expect("six");
+        for l in 0..6 {
+            dst[l] += wk * rj[l];
+        }
+    }
+}
+
+/// [`lu_factor`] built for AVX when the CPU has it (detected at run time), else the portable
+/// build: the same separate multiplies and subtractions in the same order, so the same bits.
+#[inline(never)]
+fn lu_factor_dispatch(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above).
+        return unsafe { lu_factor_avx(a, n, piv) };
+    }
+    lu_factor(a, n, piv)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn lu_factor_avx(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
+    lu_factor(a, n, piv)
 }
 
 /// Position-dependent forces that involve `body`: the springs attached to it and the loads on it.
@@ -383,7 +607,7 @@ pub fn step(
     let clipped = advance_activation(model, params, data, excitation);
     assemble(model, params, data);
     let nv = model.nv();
-    let ok = lu_factor(&mut data.system, nv, &mut data.pivots);
+    let ok = lu_factor_dispatch(&mut data.system, nv, &mut data.pivots);
     if !ok {
         data.divergence = Some(Divergence::Singular);
         return Ok(StepInfo {

@@ -8,7 +8,9 @@
 //! - [`dot`], [`axpy`]: the vector kernels of [`crate::qp`], with a fixed summation order.
 
 /// Factor the row-major `n x n` matrix `a` in place (L unit-lower, U upper) and record the row
-/// pivots. Returns false when the matrix is singular or not finite.
+/// pivots. Returns false when the matrix is singular or not finite. Always inlined, so that a
+/// caller built for wider vectors (the step's AVX build) gets the row updates that wide.
+#[inline(always)]
 pub fn lu_factor(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
     for k in 0..n {
         let mut p = k;
