@@ -28,8 +28,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::Value;
 use sim::env::{
-    BoxSpace, Env, EnvConfig, ResetInfo, SetState, StateSnapshot, StepInfo, Target, Task,
-    Transition,
+    BoxSpace, Env, EnvConfig, ResetInfo, SetState, StateSnapshot, StepInfo, Target, Transition,
 };
 
 use sim::fdat::FdatError;
@@ -279,27 +278,13 @@ fn fault_transition(slot: &Slot, env: &Env) -> Transition {
         reward: 0.0,
         terminated: false,
         truncated: true,
-        info: StepInfo {
-            distance: 0.0,
-            distance_deg: None,
-            distance_m: None,
-            phi_u: 0.0,
-            phi_d: 0.0,
-            phi_r: 0.0,
-            bonus: 0.0,
-            success: false,
-            step: env.episode_steps(),
-            time: if time.is_finite() { time } else { 0.0 },
-            clipped: 0,
-            diverged: true,
-            divergence: None,
-        },
+        info: StepInfo::internal_fault(env.task().unit(), env.episode_steps(), time),
     }
 }
 
 /// True when `t` reports a fault (diverged without a simulation reason), not a divergence.
 pub fn is_fault(t: &Transition) -> bool {
-    t.info.diverged && t.info.divergence.is_none()
+    t.info.is_internal_fault()
 }
 
 /// All hosted environments.
@@ -417,9 +402,9 @@ impl Registry {
             catch_unwind(AssertUnwindSafe(|| Env::new(shared, config, seed))).map_err(|p| {
                 ApiError::internal(format!("creating `{model}` panicked: {}", msg(&p)))
             })??;
-        let kind = match env.task() {
-            Task::Spine(_) => TaskKind::Spine,
-            Task::Point(_) => TaskKind::Point,
+        let kind = match env.task().kind() {
+            sim::env::TaskKind::Spine => TaskKind::Spine,
+            sim::env::TaskKind::Point => TaskKind::Point,
         };
         let now = self.now_ms();
         let mut map = self.envs.write();
@@ -653,7 +638,7 @@ impl Registry {
         });
         slot.steps.fetch_add(1, Ordering::Relaxed);
         self.stats.steps.fetch_add(1, Ordering::Relaxed);
-        if t.info.diverged {
+        if t.info.diverged() {
             self.stats.diverged_steps.fetch_add(1, Ordering::Relaxed);
         }
     }
@@ -1061,7 +1046,7 @@ mod tests {
         assert!(a.env.lock().is_ok(), "the lock is not poisoned");
         // Steps of the faulted env end the episode like a divergence, without stepping.
         let t = reg.step(a.id, &[0.1; 6]).expect("a fault transition");
-        assert!(t.truncated && !t.terminated && t.info.diverged && is_fault(&t));
+        assert!(t.truncated && !t.terminated && t.info.diverged() && is_fault(&t));
         assert_eq!(t.observation.len(), a.observation_space.len());
         assert_eq!(t.info.step, 1, "not stepped");
         assert_eq!(t.reward, 0.0);
@@ -1076,11 +1061,11 @@ mod tests {
         reg.snapshot(a.id).expect("a snapshot is still possible");
         // The other env goes on; a reset recovers the faulted one.
         let t = reg.step(b.id, &[0.1; 6]).expect("b steps");
-        assert!(!t.info.diverged);
+        assert!(!t.info.diverged());
         reg.reset(a.id, Some(3), None).expect("reset recovers");
         assert!(a.fault().is_none());
         let t = reg.step(a.id, &[0.1; 6]).expect("a steps again");
-        assert!(!t.info.diverged && t.info.step == 1);
+        assert!(!t.info.diverged() && t.info.step == 1);
         assert_eq!(reg.stats().faults.load(Ordering::Relaxed), 1);
         assert_eq!(reg.stats().panics.load(Ordering::Relaxed), 0);
     }
@@ -1097,7 +1082,7 @@ mod tests {
             .batch_step(Caller::ANONYMOUS, &[a.id, b.id], &actions, false)
             .expect("the batch goes on");
         assert!(is_fault(&items[0].transition) && items[0].transition.truncated);
-        assert!(!items[1].transition.info.diverged);
+        assert!(!items[1].transition.info.diverged());
         assert!(a.fault().is_some(), "no autoreset: still faulted");
         let items = reg
             .batch_step(Caller::ANONYMOUS, &[a.id, b.id], &actions, true)
@@ -1121,7 +1106,7 @@ mod tests {
         let t = reg.step(a.id, &[0.1; 6]).expect("fault transition");
         assert!(is_fault(&t));
         reg.reset(a.id, None, None).expect("recovers");
-        assert!(!reg.step(a.id, &[0.1; 6]).expect("steps").info.diverged);
+        assert!(!reg.step(a.id, &[0.1; 6]).expect("steps").info.diverged());
     }
 
     #[test]

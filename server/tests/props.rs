@@ -15,7 +15,7 @@ use artisynth_server::routes::batch::{decode_step_body, BatchResetRequest, Batch
 use artisynth_server::routes::envs::{CreateRequest, ResetRequest, StepRequest};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use proptest::prelude::*;
-use sim::env::{ResetInfo, SetState, StepInfo, Target, Transition};
+use sim::env::{DistanceUnit, Fault, ResetInfo, SetState, StepInfo, Target, Transition};
 
 fn headers(content_type: Option<&'static str>) -> HeaderMap {
     let mut h = HeaderMap::new();
@@ -28,8 +28,7 @@ fn headers(content_type: Option<&'static str>) -> HeaderMap {
 fn step_info(v: &[f64], flags: (bool, bool), step: u32, clipped: usize) -> StepInfo {
     StepInfo {
         distance: v[0],
-        distance_deg: None,
-        distance_m: Some(v[0]),
+        unit: DistanceUnit::Metres,
         phi_u: v[1],
         phi_d: v[2],
         phi_r: v[3],
@@ -38,8 +37,7 @@ fn step_info(v: &[f64], flags: (bool, bool), step: u32, clipped: usize) -> StepI
         step,
         time: v[5],
         clipped,
-        diverged: flags.1,
-        divergence: None,
+        fault: flags.1.then_some(Fault::Internal),
     }
 }
 
@@ -50,8 +48,7 @@ fn reset_info(d: f64) -> ResetInfo {
             position: [0.0, 0.1, 0.2],
         },
         distance: d,
-        distance_deg: None,
-        distance_m: Some(d),
+        unit: DistanceUnit::Metres,
     }
 }
 
@@ -113,7 +110,7 @@ fn info_row(i: &StepInfo) -> Vec<f64> {
         i.step as f64,
         i.time,
         i.clipped as f64,
-        b(i.diverged),
+        b(i.diverged()),
     ]
 }
 

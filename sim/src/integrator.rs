@@ -28,9 +28,9 @@ use crate::passive::{
 };
 use crate::SimParams;
 
-/// What one step did.
+/// What one step did (the environment's per-step report is `crate::env::StepInfo`).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct StepInfo {
+pub struct StepReport {
     /// How many excitations were outside [0, 1] and were clipped.
     pub clipped: usize,
     /// Set when the simulation is (now or already) diverged.
@@ -56,21 +56,29 @@ pub enum StepError {
     },
 }
 
-/// Clip excitations into `data.excitation` and advance activations (exact first-order update).
-/// Returns the number of clipped values.
-pub fn advance_activation(
-    model: &Model,
-    params: &SimParams,
-    data: &mut Data,
-    excitation: &[f64],
-) -> usize {
+/// Check that `values` holds `expected` finite excitations; returns how many lie outside
+/// [0, 1] (the step clips them). The one check of excitations and actions: [`step`] and the
+/// environment (`crate::env::Env`) both use it.
+pub fn check_excitation(values: &[f64], expected: usize) -> Result<usize, StepError> {
+    if values.len() != expected {
+        return Err(StepError::ExcitationLength {
+            expected,
+            got: values.len(),
+        });
+    }
+    if let Some(index) = values.iter().position(|e| !e.is_finite()) {
+        return Err(StepError::NonFinite { index });
+    }
+    Ok(values.iter().filter(|e| !(0.0..=1.0).contains(*e)).count())
+}
+
+/// Advance activations from the excitations in `data.excitation` (each in [0, 1]) with the exact
+/// first-order update.
+pub fn advance_activation(model: &Model, params: &SimParams, data: &mut Data) {
     let md = &model.muscle_defaults;
-    let mut clipped = 0;
-    for (m, &e_raw) in excitation.iter().enumerate() {
-        let e = e_raw.clamp(0.0, 1.0);
-        if e != e_raw {
-            clipped += 1;
-        }
+    for m in 0..model.num_muscles() {
+        let e = data.excitation[m];
+        debug_assert!((0.0..=1.0).contains(&e), "excitation {m} = {e}");
         let a0 = data.activation[m];
         let c = activation_decay(
             a0,
@@ -79,12 +87,10 @@ pub fn advance_activation(
             md.activation_time,
             md.deactivation_time,
         );
-        data.excitation[m] = e;
         data.activation_prev[m] = a0;
         data.activation_decay[m] = c;
         data.activation[m] = e + (a0 - e) * c;
     }
-    clipped
 }
 
 /// Assemble the step's linear system `A du = b` into `data.system` and `data.rhs` (the
@@ -318,33 +324,38 @@ pub fn step(
     params: &SimParams,
     data: &mut Data,
     excitation: &[f64],
-) -> Result<StepInfo, StepError> {
-    let nm = model.num_muscles();
-    if excitation.len() != nm {
-        return Err(StepError::ExcitationLength {
-            expected: nm,
-            got: excitation.len(),
-        });
-    }
-    if let Some(index) = excitation.iter().position(|e| !e.is_finite()) {
-        return Err(StepError::NonFinite { index });
-    }
+) -> Result<StepReport, StepError> {
+    let clipped = check_excitation(excitation, model.num_muscles())?;
     if data.divergence.is_some() {
-        return Ok(StepInfo {
+        return Ok(StepReport {
             clipped: 0,
             divergence: data.divergence,
         });
     }
-    let clipped = advance_activation(model, params, data, excitation);
+    for (d, e) in data.excitation.iter_mut().zip(excitation) {
+        *d = e.clamp(0.0, 1.0);
+    }
+    Ok(StepReport {
+        clipped,
+        divergence: step_in_range(model, params, data),
+    })
+}
+
+/// One step with the excitations already in `data.excitation`, checked and in [0, 1] (what
+/// [`step`] does after its check; the environment checks and clips actions itself and calls
+/// this). Returns the divergence, if the simulation is now diverged; a diverged simulation is
+/// left as it is.
+pub fn step_in_range(model: &Model, params: &SimParams, data: &mut Data) -> Option<Divergence> {
+    if data.divergence.is_some() {
+        return data.divergence;
+    }
+    advance_activation(model, params, data);
     assemble(model, params, data);
     let nv = model.nv();
     let ok = lu_factor(&mut data.system, nv, &mut data.pivots);
     if !ok {
         data.divergence = Some(Divergence::Singular);
-        return Ok(StepInfo {
-            clipped,
-            divergence: data.divergence,
-        });
+        return data.divergence;
     }
     lu_solve(&data.system, nv, &data.pivots, &mut data.rhs);
     let mut u1 = std::mem::take(&mut data.rhs);
@@ -357,8 +368,5 @@ pub fn step(
     data.time += params.timestep;
     data.steps += 1;
     data.divergence = check_divergence(model, params, data);
-    Ok(StepInfo {
-        clipped,
-        divergence: data.divergence,
-    })
+    data.divergence
 }

@@ -45,6 +45,10 @@ pub mod wrap;
 
 pub use data::{Data, Divergence};
 pub use forward::{forward, path_update};
-pub use integrator::{step, StepError, StepInfo};
+pub use integrator::{step, StepError, StepReport};
+
+/// The old name of [`StepReport`] (kept as an alias; `env::StepInfo` is the environment's report).
+#[deprecated(note = "renamed StepReport")]
+pub type StepInfo = StepReport;
 pub use model::{BodyId, Model, ModelError, MuscleId};
 pub use params::SimParams;

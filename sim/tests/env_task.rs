@@ -189,7 +189,7 @@ fn a_diverged_simulation_truncates_and_recovers_on_reset() {
     let mut diverged = false;
     for _ in 0..10 {
         let t = env.step(&[0.0; 6]).expect("step");
-        if t.info.diverged {
+        if t.info.diverged() {
             assert!(t.truncated && t.reward == 0.0);
             assert!(t.observation.iter().all(|x| x.is_finite()));
             diverged = true;
@@ -203,7 +203,7 @@ fn a_diverged_simulation_truncates_and_recovers_on_reset() {
     let (obs, _) = env.reset(Some(3), None).expect("reset");
     assert!(obs.iter().all(|x| x.is_finite()));
     let t = env.step(&[0.0; 6]).expect("step");
-    assert!(!t.info.diverged);
+    assert!(!t.info.diverged());
 }
 
 #[test]

@@ -249,12 +249,12 @@ proptest! {
             let phi_d = clipped.iter().zip(&prev).map(|(x, p)| (x - p) * (x - p)).sum::<f64>() / 2.0;
             prop_assert!((i.phi_r - phi_r).abs() <= 1e-12 * phi_r.max(1.0));
             prop_assert!((i.phi_d - phi_d).abs() <= 1e-12 * phi_d.max(1.0));
-            let d = i.distance_m.expect("point2point reports metres");
-            prop_assert_eq!(i.distance, d);
+            prop_assert_eq!(i.unit, sim::env::DistanceUnit::Metres, "point2point reports metres");
+            let d = i.distance;
             prop_assert!((i.phi_u - d * d / (2.0 * delta_t)).abs() <= 1e-12 * i.phi_u.max(1e-12));
-            prop_assert_eq!(i.success, !i.diverged && d < threshold);
+            prop_assert_eq!(i.success, !i.diverged() && d < threshold);
             prop_assert_eq!(i.bonus, if i.success { bonus } else { 0.0 });
-            let want = if i.diverged {
+            let want = if i.diverged() {
                 0.0
             } else {
                 i.bonus - w_u * i.phi_u - w_d * i.phi_d - w_r * i.phi_r

@@ -123,7 +123,7 @@ fn step_info_row(i: &StepInfo) -> [f64; 10] {
         i.step as f64,
         i.time,
         i.clipped as f64,
-        b(i.diverged),
+        b(i.diverged()),
     ]
 }
 
@@ -398,8 +398,7 @@ mod tests {
                     seed: None,
                     target: sim::env::Target::Point { position: [0.0; 3] },
                     distance: 0.5,
-                    distance_deg: None,
-                    distance_m: Some(0.5),
+                    unit: sim::env::DistanceUnit::Metres,
                 },
             );
             3

@@ -4,33 +4,29 @@
 
 pub mod config;
 pub mod point2point;
+pub mod reward;
 pub mod space;
 pub mod spine;
+pub mod task;
 
 use std::sync::Arc;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
+use serde::ser::SerializeStruct;
+use serde::{Deserialize, Serialize, Serializer};
 
 pub use config::{ActionMode, ConfigError, EnvConfig, ObservationMode};
 use point2point::PointTask;
+pub use reward::{reward, RewardTerms};
 pub use space::BoxSpace;
-use spine::{SpineTarget, SpineTask};
+use spine::SpineTask;
+pub use task::{DistanceUnit, Target, TargetState, Task, TaskKind};
 
 use crate::math::{quat_from_wxyz, quat_to_wxyz};
 use crate::model::{BodyKind, Model, Side};
 use crate::{Data, Divergence, SimParams};
-
-/// The task a model runs.
-#[derive(Debug, Clone)]
-pub enum Task {
-    /// Target reaching with L1..L5 orientations.
-    Spine(SpineTask),
-    /// Target reaching with a point mass.
-    Point(PointTask),
-}
 
 /// Input an environment cannot accept.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -54,31 +50,27 @@ pub enum EnvError {
     Invalid(#[from] ConfigError),
 }
 
-/// A target given in reset options: spine angles or a point2point position.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum Target {
-    /// Spine target posture (degrees).
-    Spine(SpineTarget),
-    /// Point2point target position (world, m).
-    Point {
-        /// Target position.
-        position: [f64; 3],
-    },
+/// Why an episode was cut short by something other than its step limit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fault {
+    /// The simulation diverged (reset to go on).
+    Diverged(Divergence),
+    /// Environment code failed (the server contains a panic this way); reset to go on.
+    Internal,
 }
 
 /// Per-step report, the `info` of a step.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+///
+/// On the wire (JSON) the distance appears as `distance` and again as `distance_deg` (spine) or
+/// `distance_m` (point2point), and the fault as `diverged` (true for either kind of fault) with
+/// `divergence` (the simulation's reason, for a divergence).
+#[derive(Debug, Clone, PartialEq)]
 pub struct StepInfo {
-    /// Distance to the target in the task's unit (spine: degrees; point2point: metres).
+    /// Distance to the target in the task's unit (`unit`).
     pub distance: f64,
-    /// Spine: distance d in degrees.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub distance_deg: Option<f64>,
-    /// Point2point: distance in metres.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub distance_m: Option<f64>,
-    /// Unweighted distance term d^2 / (2 delta_t) (d in radians or metres).
+    /// The unit of `distance`.
+    pub unit: DistanceUnit,
+    /// Unweighted distance term d^2 / (2 delta_t) (d in the reward's unit).
     pub phi_u: f64,
     /// Unweighted excitation-change term ||a_t - a_{t-1}||^2 / 2.
     pub phi_d: f64,
@@ -94,11 +86,75 @@ pub struct StepInfo {
     pub time: f64,
     /// Number of action values clipped into the action space.
     pub clipped: usize,
-    /// The simulation diverged (the episode is truncated; reset to go on).
-    pub diverged: bool,
-    /// Why, when diverged.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub divergence: Option<Divergence>,
+    /// Set when the episode was cut by a fault (it is truncated; reset to go on).
+    pub fault: Option<Fault>,
+}
+
+impl StepInfo {
+    /// The info of a step that a fault of environment code ended: no distance, no reward terms.
+    pub fn internal_fault(unit: DistanceUnit, step: u32, time: f64) -> StepInfo {
+        StepInfo {
+            distance: 0.0,
+            unit,
+            phi_u: 0.0,
+            phi_d: 0.0,
+            phi_r: 0.0,
+            bonus: 0.0,
+            success: false,
+            step,
+            time: if time.is_finite() { time } else { 0.0 },
+            clipped: 0,
+            fault: Some(Fault::Internal),
+        }
+    }
+
+    /// True when a fault (a divergence or an internal one) ended the episode.
+    pub fn diverged(&self) -> bool {
+        self.fault.is_some()
+    }
+
+    /// The simulation's reason, when it diverged.
+    pub fn divergence(&self) -> Option<Divergence> {
+        match self.fault {
+            Some(Fault::Diverged(d)) => Some(d),
+            _ => None,
+        }
+    }
+
+    /// True for a fault of environment code (not a divergence of the simulation).
+    pub fn is_internal_fault(&self) -> bool {
+        self.fault == Some(Fault::Internal)
+    }
+}
+
+/// The name of the distance's duplicate field on the wire.
+fn unit_field(unit: DistanceUnit) -> &'static str {
+    match unit {
+        DistanceUnit::Degrees => "distance_deg",
+        DistanceUnit::Metres => "distance_m",
+    }
+}
+
+impl Serialize for StepInfo {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let divergence = self.divergence();
+        let mut st = s.serialize_struct("StepInfo", 12 + usize::from(divergence.is_some()))?;
+        st.serialize_field("distance", &self.distance)?;
+        st.serialize_field(unit_field(self.unit), &self.distance)?;
+        st.serialize_field("phi_u", &self.phi_u)?;
+        st.serialize_field("phi_d", &self.phi_d)?;
+        st.serialize_field("phi_r", &self.phi_r)?;
+        st.serialize_field("bonus", &self.bonus)?;
+        st.serialize_field("success", &self.success)?;
+        st.serialize_field("step", &self.step)?;
+        st.serialize_field("time", &self.time)?;
+        st.serialize_field("clipped", &self.clipped)?;
+        st.serialize_field("diverged", &self.diverged())?;
+        if let Some(d) = divergence {
+            st.serialize_field("divergence", &d)?;
+        }
+        st.end()
+    }
 }
 
 /// Result of one step.
@@ -110,28 +166,38 @@ pub struct Transition {
     pub reward: f64,
     /// Episode ended by success.
     pub terminated: bool,
-    /// Episode cut by the step limit or a divergence.
+    /// Episode cut by the step limit or a fault.
     pub truncated: bool,
     /// Details.
     pub info: StepInfo,
 }
 
 /// The `info` of a reset.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+///
+/// On the wire the distance appears as `distance` and again as `distance_deg` or `distance_m`.
+#[derive(Debug, Clone, PartialEq)]
 pub struct ResetInfo {
     /// Seed used, if the reset was seeded.
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
     /// The episode's target.
     pub target: Target,
     /// Initial distance (task unit).
     pub distance: f64,
-    /// Spine: initial distance in degrees.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub distance_deg: Option<f64>,
-    /// Point2point: initial distance in metres.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub distance_m: Option<f64>,
+    /// The unit of `distance`.
+    pub unit: DistanceUnit,
+}
+
+impl Serialize for ResetInfo {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut st = s.serialize_struct("ResetInfo", 4)?;
+        if let Some(seed) = self.seed {
+            st.serialize_field("seed", &seed)?;
+        }
+        st.serialize_field("target", &self.target)?;
+        st.serialize_field("distance", &self.distance)?;
+        st.serialize_field(unit_field(self.unit), &self.distance)?;
+        st.end()
+    }
 }
 
 /// Full state snapshot (`GET /envs/{id}/state`).
@@ -171,18 +237,6 @@ pub struct BodyState {
     /// Angular velocity, world, rad/s.
     #[serde(default)]
     pub angular_velocity: [f64; 3],
-}
-
-/// Target in a snapshot.
-#[derive(Debug, Clone, Serialize)]
-pub struct TargetState {
-    /// The target as given to reset.
-    pub target: Target,
-    /// Target orientations (spine: L1..L5) by body name.
-    pub orientations: Vec<(String, [f64; 4])>,
-    /// Target position (point2point).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub position: Option<[f64; 3]>,
 }
 
 /// One muscle in a snapshot.
@@ -226,7 +280,7 @@ pub struct Env {
     params: SimParams,
     config: EnvConfig,
     data: Data,
-    task: Task,
+    task: Box<dyn Task>,
     rng: ChaCha8Rng,
     last_seed: Option<u64>,
     excitation: Vec<f64>,
@@ -263,10 +317,10 @@ impl Env {
             model
         };
         let nm = model.num_muscles();
-        let task = if let Some(t) = SpineTask::new(&model) {
-            Task::Spine(t)
+        let task: Box<dyn Task> = if let Some(t) = SpineTask::new(&model) {
+            Box::new(t)
         } else if let Some(t) = PointTask::new(&model) {
-            Task::Point(t)
+            Box::new(t)
         } else {
             return Err(ConfigError::new(
                 "model",
@@ -276,10 +330,7 @@ impl Env {
                 ),
             ));
         };
-        let observation_space = match task {
-            Task::Spine(_) => SpineTask::observation_space(config.observation, nm),
-            Task::Point(_) => PointTask::observation_space(config.observation, nm),
-        };
+        let observation_space = task.observation_space(config.observation, nm);
         let (action_of, action_names) = match config.action {
             ActionMode::Muscles => ((0..nm).collect(), model.muscles.name.clone()),
             ActionMode::Groups => {
@@ -352,8 +403,8 @@ impl Env {
         &self.params
     }
     /// The task.
-    pub fn task(&self) -> &Task {
-        &self.task
+    pub fn task(&self) -> &dyn Task {
+        self.task.as_ref()
     }
     /// Observation space.
     pub fn observation_space(&self) -> &BoxSpace {
@@ -398,63 +449,25 @@ impl Env {
         self.prev_excitation.iter_mut().for_each(|e| *e = 0.0);
         self.episode_steps = 0;
         self.tracker.reset();
-        let model = &self.model;
-        let set_target = match &mut self.task {
-            Task::Spine(t) => {
-                let drawn = SpineTask::draw_target(&self.config, &mut self.rng);
-                let chosen = match target {
-                    None => drawn,
-                    Some(Target::Spine(s)) => {
-                        check_spine_target(&s)?;
-                        s
-                    }
-                    Some(Target::Point { .. }) => {
-                        return Err(ConfigError::new(
-                            "options.target",
-                            "the spine takes flexion_deg, lateral_bending_deg, axial_rotation_deg",
-                        ));
-                    }
-                };
-                t.set_target(model, chosen);
-                Target::Spine(chosen)
-            }
-            Task::Point(t) => {
-                let drawn = t.draw_target(&self.config, &mut self.rng);
-                let chosen = match target {
-                    None => drawn,
-                    Some(Target::Point { position }) => {
-                        let p = Vector3::from(position);
-                        if !p.iter().all(|x| x.is_finite()) || (p - t.rest).amax() > 0.3 {
-                            return Err(ConfigError::new(
-                                "options.target.position",
-                                "must be finite and within 0.3 m of the rest position",
-                            ));
-                        }
-                        p
-                    }
-                    Some(Target::Spine(_)) => {
-                        return Err(ConfigError::new(
-                            "options.target",
-                            "point2point takes {\"position\": [x, y, z]}",
-                        ));
-                    }
-                };
-                t.target = chosen;
-                Target::Point {
-                    position: [chosen.x, chosen.y, chosen.z],
-                }
+        let drawn = self
+            .task
+            .draw_target(&self.model, &self.config, &mut self.rng);
+        let chosen = match target {
+            None => drawn,
+            Some(t) => {
+                self.task.check_target(&t)?;
+                t
             }
         };
+        self.task.set_target(&self.model, &chosen);
         self.observe();
-        let (distance, deg, m) = self.distance_report();
         Ok((
             self.observation.clone(),
             ResetInfo {
                 seed,
-                target: set_target,
-                distance,
-                distance_deg: deg,
-                distance_m: m,
+                target: chosen,
+                distance: self.task.distance(&self.data),
+                unit: self.task.unit(),
             },
         ))
     }
@@ -462,10 +475,7 @@ impl Env {
     fn observe(&mut self) {
         let mode = self.config.observation;
         let mut obs = std::mem::take(&mut self.observation);
-        match &self.task {
-            Task::Spine(t) => t.observe(&self.model, &self.data, mode, &mut obs),
-            Task::Point(t) => t.observe(&self.model, &self.data, mode, &mut obs),
-        }
+        self.task.observe(&self.model, &self.data, mode, &mut obs);
         // Observations stay inside the declared space.
         for v in obs.iter_mut() {
             if !v.is_finite() {
@@ -476,30 +486,13 @@ impl Env {
         self.observation = obs;
     }
 
-    /// (distance in the task unit, degrees for the spine, metres for point2point); for the spine
-    /// the reward uses radians.
-    fn distance_report(&self) -> (f64, Option<f64>, Option<f64>) {
-        match &self.task {
-            Task::Spine(t) => {
-                let d = t.distance(&self.data).to_degrees();
-                (d, Some(d), None)
-            }
-            Task::Point(t) => {
-                let d = t.distance(&self.data);
-                (d, None, Some(d))
-            }
-        }
-    }
-
-    /// Current distance in the reward's unit (radians or metres).
+    /// Current distance in the reward's unit (the unit of `phi_u`).
     pub fn distance_reward_unit(&self) -> f64 {
-        match &self.task {
-            Task::Spine(t) => t.distance(&self.data),
-            Task::Point(t) => t.distance(&self.data),
-        }
+        self.task.reward_distance(&self.data, &self.config)
     }
 
-    /// Map an action to fascicle excitations (clipped to [0, 1]); returns the number clipped.
+    /// Map an action to fascicle excitations clipped to [0, 1] (the one place actions are
+    /// clipped); returns the number of action values that were outside.
     pub fn excitations_from_action(
         &self,
         action: &[f64],
@@ -515,18 +508,13 @@ impl Env {
     /// Step with an action (in the action space; values outside are clipped and counted).
     pub fn step(&mut self, action: &[f64]) -> Result<Transition, EnvError> {
         let mut e = std::mem::take(&mut self.excitation);
-        let clipped = match self.excitations_from_action(action, &mut e) {
-            Ok(c) => c,
-            Err(err) => {
-                self.excitation = e;
-                return Err(err);
-            }
-        };
+        let clipped = self.excitations_from_action(action, &mut e);
         self.excitation = e;
-        Ok(self.step_excitations(clipped))
+        Ok(self.step_excitations(clipped?))
     }
 
-    /// Step with fascicle excitations already in `self.excitation` form (used by FDAT).
+    /// Step with fascicle excitations (one per muscle; values outside [0, 1] are clipped and
+    /// counted).
     pub fn step_with_excitations(&mut self, excitation: &[f64]) -> Result<Transition, EnvError> {
         let clipped = check_values(excitation, self.model.num_muscles())?;
         for (d, s) in self.excitation.iter_mut().zip(excitation) {
@@ -535,41 +523,31 @@ impl Env {
         Ok(self.step_excitations(clipped))
     }
 
+    /// One step with `self.excitation` (checked and in [0, 1]) and the task's report.
     fn step_excitations(&mut self, clipped: usize) -> Transition {
-        let was_diverged = self.data.divergence.is_some();
-        if !was_diverged {
-            // Excitations are finite and in range: the step cannot fail.
-            let _ = crate::step(&self.model, &self.params, &mut self.data, &self.excitation);
+        if self.data.divergence.is_none() {
+            self.data.excitation.copy_from_slice(&self.excitation);
+            crate::integrator::step_in_range(&self.model, &self.params, &mut self.data);
             self.episode_steps += 1;
         }
-        let divergence = self.data.divergence;
+        let fault = self.data.divergence.map(Fault::Diverged);
         let cfg = &self.config;
-        let d = self.distance_reward_unit();
-        let (distance, distance_deg, distance_m) = self.distance_report();
-        let phi_u = d * d / (2.0 * cfg.delta_t);
-        let phi_d = self
-            .excitation
-            .iter()
-            .zip(&self.prev_excitation)
-            .map(|(a, b)| (a - b) * (a - b))
-            .sum::<f64>()
-            / 2.0;
-        let phi_r = self.excitation.iter().map(|a| a * a).sum::<f64>() / 2.0;
-        let threshold = match self.task {
-            Task::Spine(_) => cfg.success_threshold_deg,
-            Task::Point(_) => cfg.success_threshold_m,
-        };
-        let success = divergence.is_none() && distance < threshold;
-        let bonus = if success { cfg.bonus } else { 0.0 };
-        let mut reward =
-            bonus - cfg.weights.w_u * phi_u - cfg.weights.w_d * phi_d - cfg.weights.w_r * phi_r;
-        if divergence.is_some() || !reward.is_finite() {
+        let distance = self.task.distance(&self.data);
+        let success = fault.is_none() && distance < self.task.success_threshold(cfg);
+        let terms = RewardTerms::new(
+            self.task.reward_distance(&self.data, cfg),
+            cfg.delta_t,
+            &self.excitation,
+            &self.prev_excitation,
+            if success { cfg.bonus } else { 0.0 },
+        );
+        let mut reward = reward(&terms, &cfg.weights);
+        if fault.is_some() || !reward.is_finite() {
             reward = 0.0;
         }
         let terminated = success && cfg.terminate_on_success;
-        let truncated =
-            !terminated && (self.episode_steps >= cfg.max_steps || divergence.is_some());
-        if divergence.is_none() {
+        let truncated = !terminated && (self.episode_steps >= cfg.max_steps || fault.is_some());
+        if fault.is_none() {
             self.observe();
         }
         self.prev_excitation.copy_from_slice(&self.excitation);
@@ -581,30 +559,23 @@ impl Env {
             truncated,
             info: StepInfo {
                 distance: fin(distance),
-                distance_deg: distance_deg.map(fin),
-                distance_m: distance_m.map(fin),
-                phi_u: fin(phi_u),
-                phi_d,
-                phi_r,
-                bonus,
+                unit: self.task.unit(),
+                phi_u: fin(terms.phi_u),
+                phi_d: terms.phi_d,
+                phi_r: terms.phi_r,
+                bonus: terms.bonus,
                 success,
                 step: self.episode_steps,
                 time: self.data.time,
                 clipped,
-                diverged: divergence.is_some(),
-                divergence,
+                fault,
             },
         }
     }
 
     /// The current target.
     pub fn target(&self) -> Target {
-        match &self.task {
-            Task::Spine(t) => Target::Spine(t.target),
-            Task::Point(t) => Target::Point {
-                position: [t.target.x, t.target.y, t.target.z],
-            },
-        }
+        self.task.target()
     }
 
     /// Full state snapshot.
@@ -625,25 +596,7 @@ impl Env {
                 }
             })
             .collect();
-        let target = match &self.task {
-            Task::Spine(t) => TargetState {
-                target: Target::Spine(t.target),
-                orientations: (0..5)
-                    .map(|i| {
-                        (
-                            spine::BODIES[i].to_string(),
-                            quat_to_wxyz(&t.target_orientation[i]),
-                        )
-                    })
-                    .collect(),
-                position: None,
-            },
-            Task::Point(t) => TargetState {
-                target: self.target(),
-                orientations: Vec::new(),
-                position: Some([t.target.x, t.target.y, t.target.z]),
-            },
-        };
+        let target = self.task.target_state();
         let muscles = (0..model.num_muscles())
             .map(|m| MuscleState {
                 name: model.muscles.name[m].clone(),
@@ -771,26 +724,7 @@ impl Env {
             return Err(crate::fdat::FdatError::Singular);
         }
         let settings = self.fdat_settings();
-        let (rows, vstar) = match &self.task {
-            Task::Spine(t) => {
-                let targets: Vec<_> = (0..5)
-                    .map(|i| (t.bodies[i], t.target_orientation[i]))
-                    .collect();
-                crate::fdat::controller::orientation_targets(
-                    &self.model,
-                    &self.data,
-                    &targets,
-                    settings.tau,
-                )
-            }
-            Task::Point(t) => crate::fdat::controller::position_target(
-                &self.model,
-                &self.data,
-                t.body,
-                &t.target,
-                settings.tau,
-            ),
-        };
+        let (rows, vstar) = self.task.fdat_rows(&self.model, &self.data, settings.tau);
         self.tracker.track(
             &self.model,
             &self.params,
@@ -805,13 +739,7 @@ impl Env {
     /// (`crate::statics`): the target posture's least joint-moment residual over all activations
     /// in [0, 1]. `None` for a task whose target is not a posture of L1..L5 (point2point).
     pub fn hold_target(&self) -> Option<Result<crate::statics::Hold, crate::fdat::qp::QpError>> {
-        match &self.task {
-            Task::Spine(t) => Some(crate::statics::hold(
-                &self.model,
-                &t.target_posture(&self.model),
-            )),
-            Task::Point(_) => None,
-        }
+        self.task.hold(&self.model)
     }
 
     /// Step with FDAT's excitations; returns the transition and the FDAT solution.
@@ -829,33 +757,12 @@ impl Env {
     }
 }
 
-/// Check that `values` has `expected` finite entries; returns how many lie outside [0, 1] (they
-/// are clipped).
+/// Check an action or excitation vector ([`crate::integrator::check_excitation`]); returns how
+/// many values lie outside [0, 1] (they are clipped).
 fn check_values(values: &[f64], expected: usize) -> Result<usize, EnvError> {
-    if values.len() != expected {
-        return Err(EnvError::ActionLength {
-            expected,
-            got: values.len(),
-        });
-    }
-    if let Some(index) = values.iter().position(|a| !a.is_finite()) {
-        return Err(EnvError::NonFinite { index });
-    }
-    Ok(values.iter().filter(|a| !(0.0..=1.0).contains(*a)).count())
-}
-
-fn check_spine_target(t: &SpineTarget) -> Result<(), ConfigError> {
-    for (name, v, lim) in [
-        ("flexion_deg", t.flexion_deg, 60.0),
-        ("lateral_bending_deg", t.lateral_bending_deg, 40.0),
-        ("axial_rotation_deg", t.axial_rotation_deg, 40.0),
-    ] {
-        if !(v.is_finite() && v.abs() <= lim) {
-            return Err(ConfigError::new(
-                format!("options.target.{name}"),
-                format!("must be within +-{lim} degrees"),
-            ));
-        }
-    }
-    Ok(())
+    use crate::StepError;
+    crate::integrator::check_excitation(values, expected).map_err(|e| match e {
+        StepError::ExcitationLength { expected, got } => EnvError::ActionLength { expected, got },
+        StepError::NonFinite { index } => EnvError::NonFinite { index },
+    })
 }

@@ -2,9 +2,11 @@
 
 use nalgebra::Vector3;
 use rand::Rng;
+use rand_chacha::ChaCha8Rng;
 
-use super::config::{EnvConfig, ObservationMode};
+use super::config::{ConfigError, EnvConfig, ObservationMode};
 use super::space::BoxSpace;
+use super::task::{DistanceUnit, Target, TargetState, Task, TaskKind};
 use crate::model::{BodyId, Model};
 use crate::Data;
 
@@ -38,7 +40,7 @@ impl PointTask {
 
     /// Draw a target uniformly in the cube of half edge `target_half_extent_m` about the rest
     /// position.
-    pub fn draw_target(&self, cfg: &EnvConfig, rng: &mut impl Rng) -> Vector3<f64> {
+    pub fn draw_position(&self, cfg: &EnvConfig, rng: &mut impl Rng) -> Vector3<f64> {
         let h = cfg.target_half_extent_m;
         let mut u = || {
             if h > 0.0 {
@@ -51,13 +53,13 @@ impl PointTask {
     }
 
     /// Distance to the target, m.
-    pub fn distance(&self, data: &Data) -> f64 {
+    pub fn distance_m(&self, data: &Data) -> f64 {
         (data.poses[self.body.0].position - self.target).norm()
     }
 
     /// Observation space: position and target relative to rest (6); full mode adds velocity (3)
     /// and activations.
-    pub fn observation_space(mode: ObservationMode, n_muscles: usize) -> BoxSpace {
+    pub fn space(mode: ObservationMode, n_muscles: usize) -> BoxSpace {
         let mut low = vec![-MAX_OFFSET; 6];
         let mut high = vec![MAX_OFFSET; 6];
         if mode == ObservationMode::Full {
@@ -69,8 +71,14 @@ impl PointTask {
         BoxSpace::new(low, high)
     }
 
-    /// Observation (see [`PointTask::observation_space`]).
-    pub fn observe(&self, model: &Model, data: &Data, mode: ObservationMode, out: &mut Vec<f32>) {
+    /// Observation (see [`PointTask::space`]).
+    fn write_observation(
+        &self,
+        model: &Model,
+        data: &Data,
+        mode: ObservationMode,
+        out: &mut Vec<f32>,
+    ) {
         out.clear();
         let p = data.poses[self.body.0].position - self.rest;
         out.extend(p.iter().map(|x| *x as f32));
@@ -80,5 +88,96 @@ impl PointTask {
             out.extend(v.iter().map(|x| *x as f32));
             out.extend(data.activation.iter().map(|x| *x as f32));
         }
+    }
+}
+
+impl Task for PointTask {
+    fn kind(&self) -> TaskKind {
+        TaskKind::Point
+    }
+
+    fn observation_space(&self, mode: ObservationMode, n_muscles: usize) -> BoxSpace {
+        PointTask::space(mode, n_muscles)
+    }
+
+    fn observe(&self, model: &Model, data: &Data, mode: ObservationMode, out: &mut Vec<f32>) {
+        self.write_observation(model, data, mode, out);
+    }
+
+    fn draw_target(&self, _model: &Model, cfg: &EnvConfig, rng: &mut ChaCha8Rng) -> Target {
+        let p = self.draw_position(cfg, rng);
+        Target::Point {
+            position: [p.x, p.y, p.z],
+        }
+    }
+
+    fn check_target(&self, target: &Target) -> Result<(), ConfigError> {
+        match target {
+            Target::Point { position } => {
+                let p = Vector3::from(*position);
+                if !p.iter().all(|x| x.is_finite()) || (p - self.rest).amax() > 0.3 {
+                    return Err(ConfigError::new(
+                        "options.target.position",
+                        "must be finite and within 0.3 m of the rest position",
+                    ));
+                }
+                Ok(())
+            }
+            Target::Spine(_) => Err(ConfigError::new(
+                "options.target",
+                "point2point takes {\"position\": [x, y, z]}",
+            )),
+        }
+    }
+
+    fn set_target(&mut self, _model: &Model, target: &Target) {
+        if let Target::Point { position } = target {
+            self.target = Vector3::from(*position);
+        }
+    }
+
+    fn target(&self) -> Target {
+        Target::Point {
+            position: [self.target.x, self.target.y, self.target.z],
+        }
+    }
+
+    fn target_state(&self) -> TargetState {
+        TargetState {
+            target: self.target(),
+            orientations: Vec::new(),
+            position: Some([self.target.x, self.target.y, self.target.z]),
+        }
+    }
+
+    fn distance(&self, data: &Data) -> f64 {
+        self.distance_m(data)
+    }
+
+    fn unit(&self) -> DistanceUnit {
+        DistanceUnit::Metres
+    }
+
+    fn reward_distance(&self, data: &Data, _cfg: &EnvConfig) -> f64 {
+        self.distance_m(data)
+    }
+
+    fn success_threshold(&self, cfg: &EnvConfig) -> f64 {
+        cfg.success_threshold_m
+    }
+
+    fn fdat_rows(&self, model: &Model, data: &Data, tau: f64) -> (Vec<usize>, Vec<f64>) {
+        crate::fdat::controller::position_target(model, data, self.body, &self.target, tau)
+    }
+
+    fn hold(
+        &self,
+        _model: &Model,
+    ) -> Option<Result<crate::statics::Hold, crate::fdat::qp::QpError>> {
+        None
+    }
+
+    fn box_clone(&self) -> Box<dyn Task> {
+        Box::new(self.clone())
     }
 }

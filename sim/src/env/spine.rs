@@ -3,9 +3,11 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::Rng;
+use rand_chacha::ChaCha8Rng;
 
-use super::config::{EnvConfig, ObservationMode};
+use super::config::{ConfigError, EnvConfig, ObservationMode};
 use super::space::BoxSpace;
+use super::task::{DistanceUnit, Target, TargetState, Task, TaskKind};
 use crate::math::{angle_between, quat_to_wxyz};
 use crate::model::{BodyId, Model};
 use crate::Data;
@@ -75,7 +77,7 @@ impl SpineTask {
     }
 
     /// Draw a target uniformly from the configured ranges.
-    pub fn draw_target(cfg: &EnvConfig, rng: &mut impl Rng) -> SpineTarget {
+    pub fn draw_uniform(cfg: &EnvConfig, rng: &mut impl Rng) -> SpineTarget {
         let mut u = |r: [f64; 2]| {
             if r[1] > r[0] {
                 rng.random_range(r[0]..=r[1])
@@ -113,7 +115,7 @@ impl SpineTask {
 
     /// Distance d (radians): the root of the summed squared angles between each body and its
     /// target.
-    pub fn distance(&self, data: &Data) -> f64 {
+    pub fn distance_rad(&self, data: &Data) -> f64 {
         (0..5)
             .map(|i| {
                 angle_between(
@@ -127,7 +129,7 @@ impl SpineTask {
     }
 
     /// Observation space for a mode.
-    pub fn observation_space(mode: ObservationMode, n_muscles: usize) -> BoxSpace {
+    pub fn space(mode: ObservationMode, n_muscles: usize) -> BoxSpace {
         let mut low = vec![-1.0f32; 40];
         let mut high = vec![1.0f32; 40];
         if mode == ObservationMode::Full {
@@ -143,7 +145,13 @@ impl SpineTask {
 
     /// Observation: L1..L5 quaternions (w, x, y, z; w >= 0), their targets, and in full mode
     /// the angular velocities, positions and activations.
-    pub fn observe(&self, model: &Model, data: &Data, mode: ObservationMode, out: &mut Vec<f32>) {
+    fn write_observation(
+        &self,
+        model: &Model,
+        data: &Data,
+        mode: ObservationMode,
+        out: &mut Vec<f32>,
+    ) {
         out.clear();
         for b in &self.bodies {
             out.extend(
@@ -165,6 +173,110 @@ impl SpineTask {
             }
             out.extend(data.activation.iter().map(|x| *x as f32));
         }
+    }
+}
+
+/// Reject spine targets outside what the model is built for (options.target).
+fn check_spine_target(t: &SpineTarget) -> Result<(), ConfigError> {
+    for (name, v, lim) in [
+        ("flexion_deg", t.flexion_deg, 60.0),
+        ("lateral_bending_deg", t.lateral_bending_deg, 40.0),
+        ("axial_rotation_deg", t.axial_rotation_deg, 40.0),
+    ] {
+        if !(v.is_finite() && v.abs() <= lim) {
+            return Err(ConfigError::new(
+                format!("options.target.{name}"),
+                format!("must be within +-{lim} degrees"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+impl Task for SpineTask {
+    fn kind(&self) -> TaskKind {
+        TaskKind::Spine
+    }
+
+    fn observation_space(&self, mode: ObservationMode, n_muscles: usize) -> BoxSpace {
+        SpineTask::space(mode, n_muscles)
+    }
+
+    fn observe(&self, model: &Model, data: &Data, mode: ObservationMode, out: &mut Vec<f32>) {
+        self.write_observation(model, data, mode, out);
+    }
+
+    fn draw_target(&self, _model: &Model, cfg: &EnvConfig, rng: &mut ChaCha8Rng) -> Target {
+        Target::Spine(SpineTask::draw_uniform(cfg, rng))
+    }
+
+    fn check_target(&self, target: &Target) -> Result<(), ConfigError> {
+        match target {
+            Target::Spine(s) => check_spine_target(s),
+            Target::Point { .. } => Err(ConfigError::new(
+                "options.target",
+                "the spine takes flexion_deg, lateral_bending_deg, axial_rotation_deg",
+            )),
+        }
+    }
+
+    fn set_target(&mut self, model: &Model, target: &Target) {
+        if let Target::Spine(s) = target {
+            SpineTask::set_target(self, model, *s);
+        }
+    }
+
+    fn target(&self) -> Target {
+        Target::Spine(self.target)
+    }
+
+    fn target_state(&self) -> TargetState {
+        TargetState {
+            target: Target::Spine(self.target),
+            orientations: (0..5)
+                .map(|i| {
+                    (
+                        BODIES[i].to_string(),
+                        quat_to_wxyz(&self.target_orientation[i]),
+                    )
+                })
+                .collect(),
+            position: None,
+        }
+    }
+
+    fn distance(&self, data: &Data) -> f64 {
+        self.distance_rad(data).to_degrees()
+    }
+
+    fn unit(&self) -> DistanceUnit {
+        DistanceUnit::Degrees
+    }
+
+    fn reward_distance(&self, data: &Data, _cfg: &EnvConfig) -> f64 {
+        self.distance_rad(data)
+    }
+
+    fn success_threshold(&self, cfg: &EnvConfig) -> f64 {
+        cfg.success_threshold_deg
+    }
+
+    fn fdat_rows(&self, model: &Model, data: &Data, tau: f64) -> (Vec<usize>, Vec<f64>) {
+        let targets: Vec<_> = (0..5)
+            .map(|i| (self.bodies[i], self.target_orientation[i]))
+            .collect();
+        crate::fdat::controller::orientation_targets(model, data, &targets, tau)
+    }
+
+    fn hold(
+        &self,
+        model: &Model,
+    ) -> Option<Result<crate::statics::Hold, crate::fdat::qp::QpError>> {
+        Some(crate::statics::hold(model, &self.target_posture(model)))
+    }
+
+    fn box_clone(&self) -> Box<dyn Task> {
+        Box::new(self.clone())
     }
 }
 

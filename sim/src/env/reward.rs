@@ -1,0 +1,64 @@
+//! The reward (the paper's eq. 5): `R = Gamma_delta - w_u phi_u - w_d phi_d - w_r phi_r` with
+//! `phi_u = d^2 / (2 Delta_t)`, `phi_d = ||a_t - a_{t-1}||^2 / 2`, `phi_r = ||a_t||^2 / 2`, and
+//! `Gamma_delta` the bonus paid when the distance is under the success threshold. The terms and
+//! their weights are written out in `docs/model.md`.
+
+use super::config::Weights;
+
+/// The unweighted terms of one step's reward.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RewardTerms {
+    /// Distance term `d^2 / (2 Delta_t)`, d in the reward's distance unit.
+    pub phi_u: f64,
+    /// Excitation-change term `||a_t - a_{t-1}||^2 / 2`.
+    pub phi_d: f64,
+    /// Excitation term `||a_t||^2 / 2`.
+    pub phi_r: f64,
+    /// Bonus paid this step (the configured bonus on success, else 0).
+    pub bonus: f64,
+}
+
+impl RewardTerms {
+    /// The terms for a step that ends `distance` (reward unit) from the target, with excitations
+    /// `a` after `a_prev`; `bonus` is what success pays (already 0 when not successful).
+    pub fn new(distance: f64, delta_t: f64, a: &[f64], a_prev: &[f64], bonus: f64) -> Self {
+        let phi_d = a
+            .iter()
+            .zip(a_prev)
+            .map(|(x, y)| (x - y) * (x - y))
+            .sum::<f64>()
+            / 2.0;
+        let phi_r = a.iter().map(|x| x * x).sum::<f64>() / 2.0;
+        RewardTerms {
+            phi_u: distance * distance / (2.0 * delta_t),
+            phi_d,
+            phi_r,
+            bonus,
+        }
+    }
+}
+
+/// The reward of `terms` under `weights`: `bonus - w_u phi_u - w_d phi_d - w_r phi_r`.
+pub fn reward(terms: &RewardTerms, weights: &Weights) -> f64 {
+    terms.bonus - weights.w_u * terms.phi_u - weights.w_d * terms.phi_d - weights.w_r * terms.phi_r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_terms_are_the_papers() {
+        let t = RewardTerms::new(0.2, 0.5, &[0.5, 1.0], &[0.1, 1.0], 1.0);
+        assert!((t.phi_u - 0.04).abs() < 1e-15);
+        assert!((t.phi_d - 0.08).abs() < 1e-15);
+        assert!((t.phi_r - 0.625).abs() < 1e-15);
+        let w = Weights {
+            w_u: 1.0,
+            w_d: 0.1,
+            w_r: 0.01,
+        };
+        let r = reward(&t, &w);
+        assert!((r - (1.0 - 0.04 - 0.008 - 0.00625)).abs() < 1e-15, "{r}");
+    }
+}
