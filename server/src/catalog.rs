@@ -63,6 +63,44 @@ pub struct GroupInfo {
     pub sides: BTreeMap<&'static str, usize>,
 }
 
+/// Maximum isometric force totals of one named strength (`config.strength`), N.
+#[derive(Debug, Clone, Serialize)]
+pub struct StrengthTotals {
+    /// All muscles together.
+    pub total_n: f64,
+    /// Per group, by group name.
+    pub groups_n: BTreeMap<String, f64>,
+}
+
+/// The muscle strengths a model can run with.
+#[derive(Debug, Clone, Serialize)]
+pub struct StrengthInfo {
+    /// The strength of the default configuration.
+    pub default: sim::model::strength::Strength,
+    /// Totals of each named strength (at `force_scale` 1; `muscles[].max_force` are the model
+    /// file's, i.e. `myotorso`'s).
+    pub options: BTreeMap<&'static str, StrengthTotals>,
+}
+
+fn strength_info(model: &sim::Model) -> StrengthInfo {
+    use sim::model::strength::{group_totals, with_strength, Strength};
+    let mut options = BTreeMap::new();
+    for (name, s) in [("paper", Strength::Paper), ("myotorso", Strength::Myotorso)] {
+        let totals = group_totals(&with_strength(model, s, 1.0));
+        options.insert(
+            name,
+            StrengthTotals {
+                total_n: totals.iter().map(|t| t.1).sum(),
+                groups_n: totals.into_iter().collect(),
+            },
+        );
+    }
+    StrengthInfo {
+        default: EnvConfig::default().strength,
+        options,
+    }
+}
+
 /// `GET /models/{name}`.
 #[derive(Debug, Clone, Serialize)]
 pub struct ModelDetail {
@@ -82,6 +120,8 @@ pub struct ModelDetail {
     pub groups: Vec<GroupInfo>,
     /// Muscles in action order.
     pub muscles: Vec<MuscleInfo>,
+    /// Maximum isometric force totals of each named strength.
+    pub strength: StrengthInfo,
     /// Size of the action space in each action mode.
     pub num_actions: BTreeMap<&'static str, usize>,
     /// The default configuration (every key).
@@ -179,6 +219,7 @@ impl Catalog {
                         max_force: m.max_force[i],
                     })
                     .collect(),
+                strength: strength_info(&model),
                 num_actions,
                 default_config: config,
                 observation_space: env.observation_space().clone(),

@@ -50,6 +50,28 @@ async fn models_list_and_detail() {
     assert_eq!(d["action_space"]["shape"], json!([210]));
     assert_eq!(d["default_config"]["max_steps"], 30);
     assert_eq!(d["default_config"]["weights"]["w_d"], 0.001);
+    // The totals of each strength: the paper's (default) and the model file's (MyoTorso's).
+    assert_eq!(d["strength"]["default"], "paper");
+    assert_eq!(d["default_config"]["strength"], "paper");
+    let total = |s: &str| {
+        d["strength"]["options"][s]["total_n"]
+            .as_f64()
+            .unwrap_or(0.0)
+    };
+    assert!((total("paper") - 18255.0).abs() < 0.1, "{}", total("paper"));
+    assert!(
+        (total("myotorso") - 9427.4).abs() < 0.1,
+        "{}",
+        total("myotorso")
+    );
+    assert!(
+        (d["strength"]["options"]["paper"]["groups_n"]["MF"]
+            .as_f64()
+            .unwrap_or(0.0)
+            - 2100.0)
+            .abs()
+            < 1e-6
+    );
     let groups = d["groups"].as_array().expect("groups");
     let total: u64 = groups
         .iter()
@@ -102,10 +124,16 @@ async fn create_returns_the_effective_config_and_spaces() {
         cfg["weights"],
         json!({"w_u": 1.0, "w_d": 0.001, "w_r": 0.01})
     );
-    assert_eq!(cfg["delta_t"], 1.0);
+    // Task v1: the degree scale with Delta_t one step, holdable targets in the lumbar range of
+    // motion, the paper's strength.
+    assert_eq!(cfg["delta_t"], 0.01);
+    assert_eq!(cfg["tracking_scale"], "degrees");
     assert_eq!(cfg["observation"], "paper");
     assert_eq!(cfg["action"], "muscles");
-    assert_eq!(cfg["target_range"]["flexion_deg"], json!([-30.0, 30.0]));
+    assert_eq!(cfg["target_range"]["flexion_deg"], json!([-16.0, 52.0]));
+    assert_eq!(cfg["target_sampling"], "holdable");
+    assert_eq!(cfg["hold_max_activation"], 0.9);
+    assert_eq!(cfg["strength"], "paper");
     let a = &c["action_space"];
     assert_eq!(a["type"], "Box");
     assert_eq!(a["dtype"], "float32");
@@ -295,6 +323,8 @@ async fn reset_accepts_empty_bodies_seeds_and_targets() {
         .json();
     assert_eq!(a, b, "same seed, same target and observation");
     assert_eq!(a["info"]["seed"], 7);
+    // Task v1 draws targets the muscles can hold, and says so; point2point has no such flag.
+    assert_eq!(a["info"]["holdable"], true, "{a}");
     let t = json!({"flexion_deg": 10.0, "lateral_bending_deg": -5.0, "axial_rotation_deg": 2.0});
     let r = call(
         &app,
@@ -315,6 +345,7 @@ async fn reset_accepts_empty_bodies_seeds_and_targets() {
     .await;
     let r = r.ok().json();
     assert!(r["info"]["distance_m"].is_number());
+    assert!(r["info"].get("holdable").is_none(), "{r}");
 
     // Errors.
     call(
@@ -992,7 +1023,7 @@ async fn hold_tells_whether_the_muscles_can_hold_the_target() {
     let (app, _) = test_app(settings());
     let id = create(
         &app,
-        json!({"model": "lumbar-spine", "config": {"force_scale": 2.1459}}),
+        json!({"model": "lumbar-spine", "config": {"strength": "paper"}}),
     )
     .await;
     let target = |deg: f64| json!({"options": {"target": {"flexion_deg": deg, "lateral_bending_deg": 0.0, "axial_rotation_deg": 0.0}}});

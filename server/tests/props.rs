@@ -49,6 +49,7 @@ fn reset_info(d: f64) -> ResetInfo {
         },
         distance: d,
         unit: DistanceUnit::Metres,
+        holdable: None,
     }
 }
 

@@ -15,7 +15,7 @@
 
 use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
 
-use crate::fdat::qp::{solve_dense, QpError, QpOptions};
+use crate::fdat::qp::{solve_dense, solve_low_rank, LowRankWeight, QpError, QpOptions};
 use crate::kinematics::Pose;
 use crate::model::{BodyId, Model, SpringId};
 use crate::passive::{add_gravity, add_loads, add_spring_elastic};
@@ -128,9 +128,11 @@ fn bodies_above(model: &Model) -> Vec<Vec<usize>> {
         .collect()
 }
 
-/// The activations in [0, 1] that best hold the posture of `data` at rest (its velocities are
-/// ignored; muscle forces are taken at zero speed), and what is left unbalanced.
-pub fn hold(model: &Model, data: &Data) -> Result<Hold, QpError> {
+/// The moment balance of the posture of `data` at rest: `m0` (gravity, loads, springs and
+/// passive muscle force, `[3 * springs]`) and `G` (`[3 * springs] x muscles`, the moment of each
+/// muscle's active force per unit activation at zero speed), so that the residual of activations
+/// `a` is `m0 + G a`.
+pub fn moment_balance(model: &Model, data: &Data) -> (DVector<f64>, DMatrix<f64>) {
     let nv = model.nv();
     let nm = model.num_muscles();
     let ns = model.springs.name.len();
@@ -160,6 +162,21 @@ pub fn hold(model: &Model, data: &Data) -> Result<Hold, QpError> {
         );
     }
     let m0 = DVector::from_vec(joint_moments_above(model, data, &q0, &above));
+    (m0, g)
+}
+
+/// The activations in [0, 1] that best hold the posture of `data` at rest (its velocities are
+/// ignored; muscle forces are taken at zero speed), and what is left unbalanced.
+pub fn hold(model: &Model, data: &Data) -> Result<Hold, QpError> {
+    hold_within(model, data, 1.0)
+}
+
+/// [`hold`] with every activation at most `max_activation` (a reserve: 0.9 leaves a tenth of
+/// every muscle's force unused).
+pub fn hold_within(model: &Model, data: &Data, max_activation: f64) -> Result<Hold, QpError> {
+    let (m0, g) = moment_balance(model, data);
+    let ns = model.springs.name.len();
+    let nm = model.num_muscles();
     // A whisper of regularization makes the Hessian definite without moving a feasible optimum's
     // residual above ~1e-7 N m.
     let eps = 1e-9 * (1.0 + g.norm_squared() / nm as f64);
@@ -169,7 +186,7 @@ pub fn hold(model: &Model, data: &Data) -> Result<Hold, QpError> {
         &h,
         &lin,
         &DVector::zeros(nm),
-        &DVector::from_element(nm, 1.0),
+        &DVector::from_element(nm, max_activation),
         &QpOptions::default(),
         None,
     )?;
@@ -185,6 +202,124 @@ pub fn hold(model: &Model, data: &Data) -> Result<Hold, QpError> {
         passive_norm: m0.norm(),
         worst_spring: SpringId(worst),
     })
+}
+
+/// The least-effort hold of the posture of `data`: the activations in [0, 1] that minimize
+/// `||m0 + G a||^2 / sigma^2 + ||a||^2`, i.e. the smallest activations that balance the moments to
+/// within about `sigma` N m (the balance is a penalty, so `sigma` small: 1e-4). Returns the
+/// activations and the residual norm, N m.
+pub fn least_effort_hold(
+    model: &Model,
+    data: &Data,
+    sigma: f64,
+) -> Result<(Vec<f64>, f64), QpError> {
+    let (m0, g) = moment_balance(model, data);
+    let nm = model.num_muscles();
+    let p = 1.0 / (sigma * sigma);
+    let h = (g.transpose() * &g * p + DMatrix::identity(nm, nm)) * 2.0;
+    let lin = g.transpose() * &m0 * (2.0 * p);
+    let sol = solve_dense(
+        &h,
+        &lin,
+        &DVector::zeros(nm),
+        &DVector::from_element(nm, 1.0),
+        &QpOptions::default(),
+        None,
+    )?;
+    let r = (&m0 + &g * &sol.x).norm();
+    Ok((sol.x.as_slice().to_vec(), r))
+}
+
+/// The static hold that maximizes a per-step reward of the form
+/// `-tracking * sum_k angle_k^2 - effort * ||a||^2`, over every posture of the dynamic bodies
+/// (three rotations each, `targets[k]` the world target orientation of dynamic body k; the
+/// translations follow the springs, [`place_on_springs`]) and the activations in [0, 1] that hold
+/// it at rest. At a static hold the excitation-change term is zero and the bonus is constant near
+/// the target, so this is the reward's own optimum.
+///
+/// Solved as a sequence of convex QPs in the posture offsets `delta` (rotation vectors, rad) and
+/// the activations: the moment balance is linearized about the current posture,
+/// `r = m0 + G a + J delta` (`J` by central differences of the passive moments and of the
+/// muscles' moment arms at the current hold), and enforced as a penalty `||r||^2 / sigma^2` with
+/// `sigma` = [`HOLD_TOLERANCE`]; three relinearizations. Returns the offsets per dynamic
+/// body and the distance `sqrt(sum angle^2)`, rad.
+pub fn best_static_hold(
+    model: &Model,
+    targets: &[UnitQuaternion<f64>],
+    tracking: f64,
+    effort: f64,
+) -> Result<(Vec<Vector3<f64>>, f64), QpError> {
+    let nd = model.num_dynamic();
+    let nm = model.num_muscles();
+    let nx = 3 * nd;
+    let place = |delta: &[f64]| {
+        place_on_springs(model, |b| match model.bodies.dof_index[b.0] {
+            Some(k) => {
+                let v = Vector3::new(delta[3 * k], delta[3 * k + 1], delta[3 * k + 2]);
+                UnitQuaternion::from_scaled_axis(v) * targets[k]
+            }
+            None => model.bodies.ref_orientation[b.0],
+        })
+    };
+    let sigma = HOLD_TOLERANCE;
+    let p = 1.0 / (sigma * sigma);
+    let mut delta = vec![0.0; nx];
+    let mut a = hold(model, &place(&delta))?.activation;
+    for _ in 0..3 {
+        let (m0, g) = moment_balance(model, &place(&delta));
+        let av = DVector::from_column_slice(&a);
+        let r0 = &m0 + &g * &av;
+        // J: the change of the balance at the current activations per unit posture offset.
+        let step = 1e-6;
+        let mut j = DMatrix::zeros(r0.len(), nx);
+        for i in 0..nx {
+            let mut d = delta.clone();
+            d[i] += step;
+            let (mp, gp) = moment_balance(model, &place(&d));
+            d[i] -= 2.0 * step;
+            let (mm, gm) = moment_balance(model, &place(&d));
+            let col = ((&mp + &gp * &av) - (&mm + &gm * &av)) / (2.0 * step);
+            j.set_column(i, &col);
+        }
+        // Variables z = (delta' = delta + dx, a'); r = r0 + J dx + G (a' - a).
+        let n = nx + nm;
+        let mut m = DMatrix::zeros(r0.len(), n);
+        m.columns_mut(0, nx).copy_from(&j);
+        m.columns_mut(nx, nm).copy_from(&g);
+        let dv = DVector::from_column_slice(&delta);
+        // r = c + M z with c = r0 - J delta - G a.
+        let c = &r0 - &j * &dv - &g * &av;
+        // H = 2 diag(tracking, effort) + M^T (2 p) M: the structured solver keeps the penalty's
+        // conditioning out of a dense factorization.
+        let mut dvec = DVector::from_element(n, 2.0 * effort);
+        for i in 0..nx {
+            dvec[i] = 2.0 * tracking;
+        }
+        let lin = m.transpose() * &c * (2.0 * p);
+        let mut lo = DVector::from_element(n, 0.0);
+        let mut hi = DVector::from_element(n, 1.0);
+        for i in 0..nx {
+            lo[i] = -0.5;
+            hi[i] = 0.5;
+        }
+        let sol = solve_low_rank(
+            &dvec,
+            &m,
+            LowRankWeight::Scalar(2.0 * p),
+            &lin,
+            &lo,
+            &hi,
+            &QpOptions::default(),
+            None,
+        )?;
+        delta = sol.x.rows(0, nx).iter().copied().collect();
+        a = sol.x.rows(nx, nm).iter().copied().collect();
+    }
+    let offsets: Vec<Vector3<f64>> = (0..nd)
+        .map(|k| Vector3::new(delta[3 * k], delta[3 * k + 1], delta[3 * k + 2]))
+        .collect();
+    let d = offsets.iter().map(|v| v.norm_squared()).sum::<f64>().sqrt();
+    Ok((offsets, d))
 }
 
 #[cfg(test)]

@@ -66,14 +66,20 @@ fn reward_is_the_papers_formula_on_the_reported_terms() {
             .sum::<f64>()
             / 2.0;
         let phi_r: f64 = e.iter().map(|a| a * a).sum::<f64>() / 2.0;
-        let d = t.info.distance.to_radians();
-        assert!((t.info.phi_u - d * d / 2.0).abs() < 1e-12);
+        // Task v1's scale: d in degrees, Delta_t = cfg.delta_t (0.01 s).
+        let d = t.info.distance;
+        let phi_u = d * d / (2.0 * cfg.delta_t);
+        assert!(
+            (t.info.phi_u - phi_u).abs() < 1e-12 * phi_u,
+            "{} vs {phi_u}",
+            t.info.phi_u
+        );
         assert!((t.info.phi_d - phi_d).abs() < 1e-12);
         assert!((t.info.phi_r - phi_r).abs() < 1e-12);
         assert_eq!(t.info.clipped, act.iter().filter(|a| **a < 0.0).count());
         let w = cfg.weights;
         let expected = t.info.bonus - w.w_u * t.info.phi_u - w.w_d * phi_d - w.w_r * phi_r;
-        assert!((t.reward - expected).abs() < 1e-12);
+        assert!((t.reward - expected).abs() < 1e-12 * expected.abs().max(1.0));
         assert_eq!(t.truncated, k == 4, "truncated exactly at max_steps");
         assert!(!t.terminated);
         prev = e;
@@ -209,11 +215,8 @@ fn a_diverged_simulation_truncates_and_recovers_on_reset() {
 #[test]
 fn hold_target_tells_holdable_targets_from_the_rest() {
     let model = sim::model::builtin::load("lumbar-spine").expect("model");
-    let cfg = EnvConfig {
-        force_scale: 100.0 / 46.6,
-        ..EnvConfig::default()
-    };
-    let mut env = Env::new(model, cfg, Some(0)).expect("env");
+    // The paper's strength (the default).
+    let mut env = Env::new(model, EnvConfig::default(), Some(0)).expect("env");
     let target = |flexion_deg: f64| {
         Some(Target::Spine(SpineTarget {
             flexion_deg,

@@ -1,6 +1,6 @@
-//! FDAT driving the spine to 20 seeded random targets in the default range for 100 steps
-//! (`max_steps` 100, `terminate_on_success` false). Prints each final error and the paper's
-//! error_t = E||a_t - a_{t-1}|| and error_e = E||a_t|| (REFERENCE.md section 4).
+//! FDAT driving the spine to 20 seeded random targets for 100 steps (`max_steps` 100,
+//! `terminate_on_success` false). Prints each final error and the paper's
+//! error_t = E||a_t - a_{t-1}|| and error_e = E||a_t|| (docs/model.md).
 //!
 //! Each target is also checked statically (`sim::statics`): whether any activations in [0, 1]
 //! balance the joint moments in the target posture at all. Targets that fail that test cannot be
@@ -8,7 +8,7 @@
 //! an unholdable one would prove the static analysis wrong.
 
 use sim::env::spine::SpineTask;
-use sim::env::{Env, EnvConfig};
+use sim::env::{Env, EnvConfig, Strength, TargetRange, TargetSampling, TrackingScale};
 
 struct Run {
     flexion_deg: f64,
@@ -100,25 +100,54 @@ fn report(label: &str, runs: &[Run], et: (f64, f64), ee: (f64, f64)) -> f64 {
 }
 
 #[test]
-fn fdat_reaches_flexion_targets_to_a_hundredth_of_a_degree() {
-    // The paper's muscle strength (ArtiSynth used 100 / 46.6 times the Christophy forces), the
-    // default tau and the reward's w_u and w_d, and a light w_r (the reward's 0.01 pulls the
-    // activations towards zero hard enough to leave a steady error of tenths of a degree).
-    let mut cfg = EnvConfig {
+fn fdat_with_the_defaults_ends_every_drawn_target_within_a_thousandth_of_a_degree() {
+    // Task v1's defaults: the paper's strength, holdable targets in the lumbar range of motion,
+    // one set of weights for FDAT and the reward at the degree scale (Delta_t = one step).
+    let cfg = EnvConfig {
         max_steps: 100,
         terminate_on_success: false,
-        force_scale: 100.0 / 46.6,
         ..EnvConfig::default()
     };
-    cfg.fdat.w_r = Some(1e-4);
     let (runs, et, ee) = run(&cfg, 0..20);
-    let median = report("fdat (paper strength, w_r 1e-4)", &runs, et, ee);
-    assert!(median < 0.01, "median final error {median} deg");
+    report("fdat (task v1 defaults)", &runs, et, ee);
+    for r in &runs {
+        assert!(
+            r.residual_nm <= sim::statics::HOLD_TOLERANCE,
+            "drawn target {} deg cannot be held (residual {} N m)",
+            r.flexion_deg,
+            r.residual_nm
+        );
+        assert!(
+            r.final_deg < 1e-3,
+            "target {} deg ends {} deg away",
+            r.flexion_deg,
+            r.final_deg
+        );
+    }
+}
+
+#[test]
+fn fdat_reaches_what_statics_can_hold_and_nothing_else() {
+    // The original code's targets (uniform in +-30 degrees of flexion, holdable or not) at the
+    // paper's strength and the default scale.
+    let cfg = EnvConfig {
+        max_steps: 100,
+        terminate_on_success: false,
+        target_range: TargetRange::ORIGINAL,
+        target_sampling: TargetSampling::Uniform,
+        ..EnvConfig::default()
+    };
+    let (runs, et, ee) = run(&cfg, 0..20);
+    report("fdat (paper strength, +-30 degrees uniform)", &runs, et, ee);
     let holdable = runs
         .iter()
         .filter(|r| r.residual_nm <= sim::statics::HOLD_TOLERANCE)
         .count();
     assert!(holdable >= 10, "only {holdable} of 20 targets can be held");
+    assert!(
+        holdable < 20,
+        "every target holdable: the check would not tell"
+    );
     for r in &runs {
         if r.residual_nm <= sim::statics::HOLD_TOLERANCE {
             assert!(
@@ -139,52 +168,34 @@ fn fdat_reaches_flexion_targets_to_a_hundredth_of_a_degree() {
 }
 
 #[test]
-fn fdat_with_the_reward_weights_tracks_coarsely() {
+fn the_literal_scale_reproduces_task_v0s_coarse_tracking() {
+    // Task v0: MyoTorso's forces, +-30 degrees uniform, d in radians with Delta_t 1 s and
+    // ArtiSynth's QP: effort outweighs tracking and FDAT stops tenths of a degree short.
     let cfg = EnvConfig {
         max_steps: 100,
         terminate_on_success: false,
+        strength: Strength::Myotorso,
+        target_range: TargetRange::ORIGINAL,
+        target_sampling: TargetSampling::Uniform,
+        tracking_scale: TrackingScale::Literal,
+        delta_t: 1.0,
         ..EnvConfig::default()
     };
     let (runs, et, ee) = run(&cfg, 0..20);
     let median = report(
-        "fdat (defaults: reward weights, MyoTorso strength)",
+        "fdat (task v0: literal scale, MyoTorso strength)",
         &runs,
         et,
         ee,
     );
     assert!(median < 2.0, "median final error {median} deg");
-}
-
-#[test]
-fn fdat_at_myotorso_strength_reaches_every_holdable_target() {
-    // MyoTorso's forces (the default strength) hold a narrower range: in extension the obliques'
-    // passive force outgrows what the extensors can answer sooner.
-    let mut cfg = EnvConfig {
-        max_steps: 100,
-        terminate_on_success: false,
-        ..EnvConfig::default()
-    };
-    cfg.fdat.w_r = Some(1e-4);
-    let (runs, et, ee) = run(&cfg, 0..20);
-    report("fdat (MyoTorso strength, w_r 1e-4)", &runs, et, ee);
-    let holdable: Vec<&Run> = runs
+    let held: Vec<f64> = runs
         .iter()
         .filter(|r| r.residual_nm <= sim::statics::HOLD_TOLERANCE)
+        .map(|r| r.final_deg)
         .collect();
     assert!(
-        holdable.len() >= 5,
-        "only {} targets can be held",
-        holdable.len()
+        held.iter().any(|d| *d > 0.05),
+        "the literal scale leaves a visible steady error on some holdable target: {held:?}"
     );
-    for r in holdable {
-        // Near the edge of the holdable range (about -3 degrees at this strength) the muscles
-        // that hold it are nearly saturated and FDAT closes in slowly: the -2 degree target is
-        // 0.16 degree away after 50 steps and 0.08 after 100. The others end under 0.001.
-        assert!(
-            r.final_deg < 0.1,
-            "holdable target {} deg ends {} deg away",
-            r.flexion_deg,
-            r.final_deg
-        );
-    }
 }

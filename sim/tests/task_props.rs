@@ -135,10 +135,26 @@ fn config_json() -> impl Strategy<Value = Value> {
             entry("fdat", fdat),
             entry("unknown_key", Just(json!(1))),
         ),
+        (
+            entry(
+                "strength",
+                prop::sample::select(vec![json!("paper"), json!("myotorso"), json!("half")]),
+            ),
+            entry(
+                "target_sampling",
+                prop::sample::select(vec![json!("holdable"), json!("uniform"), json!(true)]),
+            ),
+            entry("hold_max_activation", num_field(0.0, 1.0)),
+            entry(
+                "tracking_scale",
+                prop::sample::select(vec![json!("degrees"), json!("literal"), json!("rad")]),
+            ),
+        ),
     )
-        .prop_map(|(a, b)| {
+        .prop_map(|(a, b, c)| {
             object(vec![
-                a.0, a.1, a.2, a.3, a.4, a.5, a.6, b.0, b.1, b.2, b.3, b.4, b.5, b.6,
+                a.0, a.1, a.2, a.3, a.4, a.5, a.6, b.0, b.1, b.2, b.3, b.4, b.5, b.6, c.0, c.1,
+                c.2, c.3,
             ])
         })
 }
@@ -172,6 +188,12 @@ fn expected_valid(c: &Value) -> bool {
         && absent_or(get("observation"), |v| v == "paper" || v == "full")
         && absent_or(get("action"), |v| v == "muscles" || v == "groups")
         && num("force_scale", &|x| x > 0.0 && x <= 10.0)
+        && absent_or(get("strength"), |v| v == "paper" || v == "myotorso")
+        && absent_or(get("target_sampling"), |v| {
+            v == "holdable" || v == "uniform"
+        })
+        && num("hold_max_activation", &|x| x > 0.0 && x <= 1.0)
+        && absent_or(get("tracking_scale"), |v| v == "degrees" || v == "literal")
         && sub_num("fdat", "tau", &|x| x > 0.0 && x <= 10.0)
         && absent_or(get("fdat"), |f| {
             ["w_u", "w_r"]

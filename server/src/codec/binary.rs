@@ -399,6 +399,7 @@ mod tests {
                     target: sim::env::Target::Point { position: [0.0; 3] },
                     distance: 0.5,
                     unit: sim::env::DistanceUnit::Metres,
+                    holdable: None,
                 },
             );
             3

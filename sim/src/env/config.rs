@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::model::strength::Strength;
+
 /// A configuration value that is not acceptable, naming the field (e.g. `config.max_steps`).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{field}: {message}")]
@@ -44,26 +46,69 @@ impl Default for Weights {
     }
 }
 
-/// Uniform ranges the spine target is drawn from, degrees, `[low, high]`.
+/// Ranges the spine target (L1's rotation from its reference orientation, i.e. the whole lumbar
+/// spine's motion between L1 and the sacrum) is drawn from, degrees, `[low, high]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TargetRange {
-    /// Flexion (+ bends forward), degrees. Default [-30, 30], as the original.
+    /// Flexion (+ bends forward), degrees. Default [-16, 52]: the lumbar spine's extension and
+    /// flexion in vivo (Pearcy et al. 1984; docs/model.md). The original code's [-30, 30] is
+    /// [`TargetRange::ORIGINAL`].
     pub flexion_deg: [f64; 2],
-    /// Lateral bending (+ bends to the right), degrees. Default [0, 0].
+    /// Lateral bending (+ bends to the right), degrees. Default [0, 0] (the paper's task bends
+    /// in the sagittal plane).
     pub lateral_bending_deg: [f64; 2],
     /// Axial rotation (+ turns the front to the left), degrees. Default [0, 0].
     pub axial_rotation_deg: [f64; 2],
 }
 
+impl TargetRange {
+    /// The lumbar spine's range of motion in flexion-extension, degrees (L1 against S1, the sum
+    /// of the five levels' in vivo ranges of Pearcy et al. 1984: 16 extension, 52 flexion).
+    pub const FLEXION_ROM_DEG: [f64; 2] = [-16.0, 52.0];
+    /// The original ArtiSynth-RL code's range: flexion-extension uniform in +-30 degrees.
+    pub const ORIGINAL: TargetRange = TargetRange {
+        flexion_deg: [-30.0, 30.0],
+        lateral_bending_deg: [0.0, 0.0],
+        axial_rotation_deg: [0.0, 0.0],
+    };
+}
+
 impl Default for TargetRange {
     fn default() -> Self {
         Self {
-            flexion_deg: [-30.0, 30.0],
+            flexion_deg: Self::FLEXION_ROM_DEG,
             lateral_bending_deg: [0.0, 0.0],
             axial_rotation_deg: [0.0, 0.0],
         }
     }
+}
+
+/// How reset draws a spine target from `target_range`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetSampling {
+    /// Uniform in the range, then kept only if the muscles can hold it at rest with every
+    /// activation at most `hold_max_activation` (rejection sampling, at most
+    /// [`MAX_TARGET_TRIES`] draws; the neutral posture when none is holdable).
+    Holdable,
+    /// Uniform in the range, holdable or not (the original code's).
+    Uniform,
+}
+
+/// Draws rejection sampling makes before it falls back to the neutral posture.
+pub const MAX_TARGET_TRIES: usize = 64;
+
+/// The scale of the distance term `phi_u = d^2 / (2 Delta_t)` of the reward and FDAT.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrackingScale {
+    /// d in degrees; FDAT minimizes the reward's own terms with the pose predicted `fdat.tau`
+    /// ahead: `w_u d(tau)^2 / (2 Delta_t) + w_d ||a - a_prev||^2 / 2 + w_r ||a||^2 / 2`.
+    Degrees,
+    /// The literal scale (task v0): d in radians, and FDAT's QP as ArtiSynth's
+    /// `w_u ||v - v*||^2 + (w_d / h) ||a - a_prev||^2 + w_r ||a||^2`.
+    Literal,
 }
 
 /// What the agent observes.
@@ -128,18 +173,28 @@ pub struct EnvConfig {
     pub bonus: f64,
     /// Reward weights.
     pub weights: Weights,
-    /// The paper's Delta_t, the expected time to reach the target, s (1.0).
+    /// The paper's Delta_t of `phi_u = d^2 / (2 Delta_t)`, s: 0.01 (one step; with d in degrees this
+    /// puts the reward's optimum and FDAT's end point within a thousandth of a degree of every
+    /// holdable target, docs/model.md). Task v0 (`tracking_scale` `literal`) used 1.0.
     pub delta_t: f64,
     /// Spine target ranges.
     pub target_range: TargetRange,
+    /// How spine targets are drawn from the range (`holdable` by default).
+    pub target_sampling: TargetSampling,
+    /// The reserve of a holdable target: the largest activation a hold may use (0.9).
+    pub hold_max_activation: f64,
+    /// The scale of the distance term (`degrees` by default; `literal` for task v0).
+    pub tracking_scale: TrackingScale,
     /// Point2point: half edge of the cube around the rest position targets are drawn from, m (0.1).
     pub target_half_extent_m: f64,
     /// Observation mode.
     pub observation: ObservationMode,
     /// Action mode (`groups` only for models with muscle groups and sides).
     pub action: ActionMode,
-    /// Multiplier on every muscle's maximum isometric force (1.0; REFERENCE.md §3: the paper's
-    /// ArtiSynth model used about 2.15 times the Christophy forces).
+    /// Which maximum isometric forces the muscles get: `paper` (default; the paper's, per group,
+    /// docs/model.md) or `myotorso` (the model file's own).
+    pub strength: Strength,
+    /// Multiplier on the chosen strength's forces (1.0 = exactly `strength`).
     pub force_scale: f64,
     /// FDAT settings.
     pub fdat: FdatConfig,
@@ -154,11 +209,15 @@ impl Default for EnvConfig {
             success_threshold_m: 0.01,
             bonus: 1.0,
             weights: Weights::default(),
-            delta_t: 1.0,
+            delta_t: 0.01,
             target_range: TargetRange::default(),
+            target_sampling: TargetSampling::Holdable,
+            hold_max_activation: 0.9,
+            tracking_scale: TrackingScale::Degrees,
             target_half_extent_m: 0.1,
             observation: ObservationMode::Paper,
             action: ActionMode::Muscles,
+            strength: Strength::Paper,
             force_scale: 1.0,
             fdat: FdatConfig::default(),
         }
@@ -263,6 +322,13 @@ impl EnvConfig {
             "target_range.axial_rotation_deg",
         )?;
         check(
+            self.hold_max_activation.is_finite()
+                && self.hold_max_activation > 0.0
+                && self.hold_max_activation <= 1.0,
+            "hold_max_activation",
+            "must be in (0, 1]",
+        )?;
+        check(
             self.target_half_extent_m.is_finite()
                 && (0.0..=0.3).contains(&self.target_half_extent_m),
             "target_half_extent_m",
@@ -313,7 +379,9 @@ mod tests {
                 w_r: 0.01
             }
         );
-        assert_eq!(c.target_range.flexion_deg, [-30.0, 30.0]);
+        assert_eq!(c.target_range.flexion_deg, [-16.0, 52.0]);
+        assert_eq!(c.target_sampling, TargetSampling::Holdable);
+        assert_eq!(c.strength, Strength::Paper);
     }
 
     #[test]

@@ -17,7 +17,10 @@ use rand_chacha::ChaCha8Rng;
 use serde::ser::SerializeStruct;
 use serde::{Deserialize, Serialize, Serializer};
 
-pub use config::{ActionMode, ConfigError, EnvConfig, ObservationMode};
+pub use config::{
+    ActionMode, ConfigError, EnvConfig, ObservationMode, Strength, TargetRange, TargetSampling,
+    TrackingScale,
+};
 use point2point::PointTask;
 pub use reward::{reward, RewardTerms};
 pub use space::BoxSpace;
@@ -185,17 +188,23 @@ pub struct ResetInfo {
     pub distance: f64,
     /// The unit of `distance`.
     pub unit: DistanceUnit,
+    /// Spine: whether the muscles can hold the target at rest with every activation at most
+    /// `config.hold_max_activation` (`sim::statics`); absent for point2point.
+    pub holdable: Option<bool>,
 }
 
 impl Serialize for ResetInfo {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let mut st = s.serialize_struct("ResetInfo", 4)?;
+        let mut st = s.serialize_struct("ResetInfo", 5)?;
         if let Some(seed) = self.seed {
             st.serialize_field("seed", &seed)?;
         }
         st.serialize_field("target", &self.target)?;
         st.serialize_field("distance", &self.distance)?;
         st.serialize_field(unit_field(self.unit), &self.distance)?;
+        if let Some(h) = self.holdable {
+            st.serialize_field("holdable", &h)?;
+        }
         st.end()
     }
 }
@@ -306,13 +315,13 @@ impl Env {
         seed: Option<u64>,
     ) -> Result<Env, ConfigError> {
         config.validate()?;
-        let model = if config.force_scale != 1.0 {
-            let mut m = (*model).clone();
-            m.muscles
-                .max_force
-                .iter_mut()
-                .for_each(|f| *f *= config.force_scale);
-            Arc::new(m)
+        let factors = crate::model::strength::group_factors(&model, config.strength);
+        let model = if config.force_scale != 1.0 || factors.iter().any(|f| *f != 1.0) {
+            Arc::new(crate::model::strength::with_strength(
+                &model,
+                config.strength,
+                config.force_scale,
+            ))
         } else {
             model
         };
@@ -386,7 +395,7 @@ impl Env {
         Ok(env)
     }
 
-    /// The model (with the config's force scale applied).
+    /// The model (with the config's strength and force scale applied).
     pub fn model(&self) -> &Arc<Model> {
         &self.model
     }
@@ -449,16 +458,20 @@ impl Env {
         self.prev_excitation.iter_mut().for_each(|e| *e = 0.0);
         self.episode_steps = 0;
         self.tracker.reset();
-        let drawn = self
+        let (drawn, known) = self
             .task
             .draw_target(&self.model, &self.config, &mut self.rng);
-        let chosen = match target {
-            None => drawn,
+        let (chosen, holdable) = match target {
+            None => (drawn, known),
             Some(t) => {
                 self.task.check_target(&t)?;
-                t
+                (t, None)
             }
         };
+        let holdable = holdable.or_else(|| {
+            self.task
+                .holdable(&self.model, &chosen, self.config.hold_max_activation)
+        });
         self.task.set_target(&self.model, &chosen);
         self.observe();
         Ok((
@@ -468,6 +481,7 @@ impl Env {
                 target: chosen,
                 distance: self.task.distance(&self.data),
                 unit: self.task.unit(),
+                holdable,
             },
         ))
     }
@@ -706,15 +720,41 @@ impl Env {
         Ok(())
     }
 
-    /// FDAT settings: the config's `fdat` section with the reward weights as defaults.
+    /// FDAT settings: the reward's weights (or the config's `fdat` overrides) turned into the
+    /// QP's coefficients by the tracking scale. With `degrees` FDAT minimizes the reward's own
+    /// per-step cost with the pose predicted `tau` ahead at the next step's velocities,
+    /// `w_u k^2 |e - tau v|^2 / (2 Delta_t) + w_d ||a - a0||^2 / 2 + w_r ||a||^2 / 2` (k = 180 / pi
+    /// degrees per radian), which is
+    /// `c_u = w_u k^2 tau^2 / (2 Delta_t)`, `c_d = w_d / 2`, `c_r = w_r / 2`. With `literal` it is
+    /// ArtiSynth's QP: `c_u = w_u`, `c_d = w_d / h`, `c_r = w_r` (point2point's at either scale).
     pub fn fdat_settings(&self) -> crate::fdat::FdatSettings {
-        let f = &self.config.fdat;
-        let w = &self.config.weights;
-        crate::fdat::FdatSettings {
-            tau: f.tau,
-            w_u: f.w_u.unwrap_or(w.w_u),
-            w_d: f.w_d.unwrap_or(w.w_d),
-            w_r: f.w_r.unwrap_or(w.w_r),
+        let cfg = &self.config;
+        let f = &cfg.fdat;
+        let w = &cfg.weights;
+        let (w_u, w_d, w_r) = (
+            f.w_u.unwrap_or(w.w_u),
+            f.w_d.unwrap_or(w.w_d),
+            f.w_r.unwrap_or(w.w_r),
+        );
+        // Point2point's distance is in metres at either scale; its FDAT keeps ArtiSynth's QP.
+        let literal = cfg.tracking_scale == TrackingScale::Literal
+            || self.task.unit() == DistanceUnit::Metres;
+        match literal {
+            true => crate::fdat::FdatSettings {
+                tau: f.tau,
+                tracking: w_u,
+                change: w_d / self.params.timestep,
+                effort: w_r,
+            },
+            false => {
+                let k = 180.0 / std::f64::consts::PI;
+                crate::fdat::FdatSettings {
+                    tau: f.tau,
+                    tracking: w_u * k * k * f.tau * f.tau / (2.0 * cfg.delta_t),
+                    change: w_d / 2.0,
+                    effort: w_r / 2.0,
+                }
+            }
         }
     }
 

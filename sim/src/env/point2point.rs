@@ -104,11 +104,23 @@ impl Task for PointTask {
         self.write_observation(model, data, mode, out);
     }
 
-    fn draw_target(&self, _model: &Model, cfg: &EnvConfig, rng: &mut ChaCha8Rng) -> Target {
+    fn draw_target(
+        &self,
+        _model: &Model,
+        cfg: &EnvConfig,
+        rng: &mut ChaCha8Rng,
+    ) -> (Target, Option<bool>) {
         let p = self.draw_position(cfg, rng);
-        Target::Point {
-            position: [p.x, p.y, p.z],
-        }
+        (
+            Target::Point {
+                position: [p.x, p.y, p.z],
+            },
+            None,
+        )
+    }
+
+    fn holdable(&self, _model: &Model, _target: &Target, _max_activation: f64) -> Option<bool> {
+        None
     }
 
     fn check_target(&self, target: &Target) -> Result<(), ConfigError> {

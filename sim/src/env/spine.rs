@@ -5,7 +5,9 @@ use nalgebra::{UnitQuaternion, Vector3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::config::{ConfigError, EnvConfig, ObservationMode};
+use super::config::{
+    ConfigError, EnvConfig, ObservationMode, TargetSampling, TrackingScale, MAX_TARGET_TRIES,
+};
 use super::space::BoxSpace;
 use super::task::{DistanceUnit, Target, TargetState, Task, TaskKind};
 use crate::math::{angle_between, quat_to_wxyz};
@@ -206,8 +208,35 @@ impl Task for SpineTask {
         self.write_observation(model, data, mode, out);
     }
 
-    fn draw_target(&self, _model: &Model, cfg: &EnvConfig, rng: &mut ChaCha8Rng) -> Target {
-        Target::Spine(SpineTask::draw_uniform(cfg, rng))
+    fn draw_target(
+        &self,
+        model: &Model,
+        cfg: &EnvConfig,
+        rng: &mut ChaCha8Rng,
+    ) -> (Target, Option<bool>) {
+        match cfg.target_sampling {
+            TargetSampling::Uniform => (Target::Spine(SpineTask::draw_uniform(cfg, rng)), None),
+            TargetSampling::Holdable => {
+                for _ in 0..MAX_TARGET_TRIES {
+                    let t = Target::Spine(SpineTask::draw_uniform(cfg, rng));
+                    if self.holdable(model, &t, cfg.hold_max_activation) == Some(true) {
+                        return (t, Some(true));
+                    }
+                }
+                (Target::Spine(SpineTarget::default()), None)
+            }
+        }
+    }
+
+    fn holdable(&self, model: &Model, target: &Target, max_activation: f64) -> Option<bool> {
+        let Target::Spine(s) = target else {
+            return None;
+        };
+        let mut probe = self.clone();
+        SpineTask::set_target(&mut probe, model, *s);
+        let hold = crate::statics::hold_within(model, &probe.target_posture(model), max_activation)
+            .ok()?;
+        Some(hold.holdable(crate::statics::HOLD_TOLERANCE))
     }
 
     fn check_target(&self, target: &Target) -> Result<(), ConfigError> {
@@ -253,8 +282,11 @@ impl Task for SpineTask {
         DistanceUnit::Degrees
     }
 
-    fn reward_distance(&self, data: &Data, _cfg: &EnvConfig) -> f64 {
-        self.distance_rad(data)
+    fn reward_distance(&self, data: &Data, cfg: &EnvConfig) -> f64 {
+        match cfg.tracking_scale {
+            TrackingScale::Degrees => self.distance_rad(data).to_degrees(),
+            TrackingScale::Literal => self.distance_rad(data),
+        }
     }
 
     fn success_threshold(&self, cfg: &EnvConfig) -> f64 {

@@ -68,8 +68,14 @@ pub trait Task: std::fmt::Debug + Send + Sync {
     /// Write the observation of `data` in `mode` into `out` (cleared first).
     fn observe(&self, model: &Model, data: &Data, mode: ObservationMode, out: &mut Vec<f32>);
 
-    /// Draw a target for a reset from the configured domain.
-    fn draw_target(&self, model: &Model, cfg: &EnvConfig, rng: &mut ChaCha8Rng) -> Target;
+    /// Draw a target for a reset from the configured domain; with it, whether it can be held
+    /// when the draw already knows ([`Task::holdable`]).
+    fn draw_target(
+        &self,
+        model: &Model,
+        cfg: &EnvConfig,
+        rng: &mut ChaCha8Rng,
+    ) -> (Target, Option<bool>);
 
     /// Check a target given in reset options (`options.target`).
     fn check_target(&self, target: &Target) -> Result<(), ConfigError>;
@@ -103,6 +109,11 @@ pub trait Task: std::fmt::Debug + Send + Sync {
     /// `None` where the target is not a posture (point2point).
     fn hold(&self, model: &Model)
         -> Option<Result<crate::statics::Hold, crate::fdat::qp::QpError>>;
+
+    /// Whether the muscles of `model` can hold `target` at rest with every activation at most
+    /// `max_activation` (the moment residual under [`crate::statics::HOLD_TOLERANCE`]); `None`
+    /// where the target is not a posture (point2point) or the check fails.
+    fn holdable(&self, model: &Model, target: &Target, max_activation: f64) -> Option<bool>;
 
     /// A boxed copy.
     fn box_clone(&self) -> Box<dyn Task>;

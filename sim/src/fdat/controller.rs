@@ -2,9 +2,12 @@
 //! next-step velocities in the excitations, and the box QP (REFERENCE.md section 6):
 //!
 //! ```text
-//! minimize  w_u ||Hv (a - a0) - (v* - v_base)||^2 + (w_d / h) ||a - a0||^2 + w_r ||a||^2
+//! minimize  c_u ||Hv a - (v* - v_base)||^2 + c_d ||a - a0||^2 + c_r ||a||^2
 //! subject to  a_min <= a <= a_max
 //! ```
+//!
+//! with the coefficients of [`FdatSettings`]: the environment derives them from the reward's
+//! weights (`crate::env::Env::fdat_settings`; docs/model.md writes both objectives out).
 //!
 //! in the next activations `a` (the paper's `a_t`: the reward and this cost both act on
 //! activations), whose reachable range in one step is the box; the excitations that produce the
@@ -27,17 +30,17 @@ use crate::data::Data;
 use crate::model::{BodyId, Model};
 use crate::SimParams;
 
-/// FDAT weights and time constant.
+/// FDAT's time constant and the coefficients of its QP.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FdatSettings {
     /// Time to close the pose error, s (default 0.05, five steps).
     pub tau: f64,
-    /// Tracking weight.
-    pub w_u: f64,
-    /// Excitation-change weight (divided by the step in the QP).
-    pub w_d: f64,
-    /// Excitation-magnitude weight.
-    pub w_r: f64,
+    /// Coefficient `c_u` of the tracking term `||Hv a - (v* - v_base)||^2`.
+    pub tracking: f64,
+    /// Coefficient `c_d` of the change term `||a - a0||^2`.
+    pub change: f64,
+    /// Coefficient `c_r` of the effort term `||a||^2`.
+    pub effort: f64,
 }
 
 /// One FDAT solution.
@@ -91,7 +94,6 @@ impl Tracker {
         s: &FdatSettings,
     ) -> Result<TrackResult, FdatError> {
         let start = Instant::now();
-        let h = params.timestep;
         let lin =
             linearize(model, params, data, rows, &mut self.scratch).ok_or(FdatError::Singular)?;
         let n = model.num_muscles();
@@ -101,16 +103,16 @@ impl Tracker {
         let a0 = DVector::from_column_slice(&lin.a0);
         let resid: DVector<f64> =
             DVector::from_iterator(m, vstar.iter().zip(&lin.base).map(|(v, b)| v - b)) + &a * &a0;
-        let reg = (s.w_d / h + s.w_r).max(1e-12);
+        let reg = (s.change + s.effort).max(1e-12);
         let d = DVector::from_element(n, 2.0 * reg);
-        let g = -(a.transpose() * &resid) * (2.0 * s.w_u) - &a0 * (2.0 * s.w_d / h);
+        let g = -(a.transpose() * &resid) * (2.0 * s.tracking) - &a0 * (2.0 * s.change);
         let lo = DVector::from_column_slice(&lin.a1_min);
         let hi = DVector::from_column_slice(&lin.a1_max);
         let qp_start = Instant::now();
         let sol = solve_low_rank(
             &d,
             &a,
-            LowRankWeight::Scalar(2.0 * s.w_u),
+            LowRankWeight::Scalar(2.0 * s.tracking),
             &g,
             &lo,
             &hi,

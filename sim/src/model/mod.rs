@@ -6,6 +6,7 @@
 
 pub mod builtin;
 pub mod file;
+pub mod strength;
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use serde::Serialize;

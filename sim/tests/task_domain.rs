@@ -1,0 +1,127 @@
+//! Task v1's target domain and tracking scale: every drawn target can be held at rest with a
+//! reserve, deterministically; the reward's own optimum lies at the target.
+
+use sim::env::spine::{SpineTarget, SpineTask};
+use sim::env::{Env, EnvConfig, Target, TargetRange, TargetSampling, TrackingScale};
+use sim::model::builtin;
+
+fn spine(cfg: EnvConfig) -> Env {
+    Env::new(builtin::load("lumbar-spine").expect("model"), cfg, Some(0)).expect("env")
+}
+
+fn targets_of(env: &Env) -> Vec<nalgebra::UnitQuaternion<f64>> {
+    let model = env.model();
+    let Target::Spine(t) = env.target() else {
+        unreachable!("spine")
+    };
+    let mut task = SpineTask::new(model).expect("spine");
+    task.set_target(model, t);
+    model
+        .dynamic
+        .iter()
+        .map(|b| {
+            let i = task.bodies.iter().position(|x| x == b).expect("L1..L5");
+            task.target_orientation[i]
+        })
+        .collect()
+}
+
+#[test]
+fn every_drawn_target_can_be_held_with_a_reserve_and_the_draw_is_seeded() {
+    let cfg = EnvConfig::default();
+    let mut env = spine(cfg.clone());
+    let model = env.model().clone();
+    let mut task = SpineTask::new(&model).expect("spine");
+    let [lo, hi] = cfg.target_range.flexion_deg;
+    for seed in 0..40 {
+        let (_, info) = env.reset(Some(seed), None).expect("reset");
+        let Target::Spine(t) = info.target else {
+            unreachable!("spine")
+        };
+        assert!(t.flexion_deg >= lo && t.flexion_deg <= hi, "{t:?}");
+        assert_eq!(info.holdable, Some(true), "seed {seed}: {t:?}");
+        // Checked independently: a hold with every activation at most 0.9 balances the moments.
+        task.set_target(&model, t);
+        let h = sim::statics::hold_within(&model, &task.target_posture(&model), 0.9).expect("QP");
+        assert!(
+            h.residual_norm <= sim::statics::HOLD_TOLERANCE,
+            "{}",
+            h.residual_norm
+        );
+        assert!(h.activation.iter().all(|a| *a <= 0.9 + 1e-12));
+        let (_, again) = env.reset(Some(seed), None).expect("reset");
+        assert_eq!(info, again, "same seed, same target");
+    }
+}
+
+#[test]
+fn the_original_range_draws_targets_that_cannot_be_held_and_says_so() {
+    let cfg = EnvConfig {
+        target_range: TargetRange::ORIGINAL,
+        target_sampling: TargetSampling::Uniform,
+        ..EnvConfig::default()
+    };
+    let mut env = spine(cfg);
+    let mut unheld = 0;
+    for seed in 0..40 {
+        let (_, info) = env.reset(Some(seed), None).expect("reset");
+        let Target::Spine(t) = info.target else {
+            unreachable!("spine")
+        };
+        if info.holdable == Some(false) {
+            unheld += 1;
+            assert!(
+                t.flexion_deg < 0.0,
+                "only deep extension is out of reach: {t:?}"
+            );
+        }
+    }
+    assert!(
+        unheld > 0,
+        "+-30 degrees includes extension the muscles cannot hold"
+    );
+    // A target given in the reset options is checked too.
+    let deep = Target::Spine(SpineTarget {
+        flexion_deg: -25.0,
+        ..Default::default()
+    });
+    let (_, info) = env.reset(None, Some(deep)).expect("reset");
+    assert_eq!(info.holdable, Some(false));
+}
+
+#[test]
+fn the_rewards_optimum_is_at_every_drawn_target() {
+    let cfg = EnvConfig::default();
+    let mut env = spine(cfg.clone());
+    let k = 180.0 / std::f64::consts::PI;
+    for seed in 0..8 {
+        env.reset(Some(seed), None).expect("reset");
+        let w = cfg.weights;
+        // Per step at rest: -w_u (k d)^2 / (2 Delta_t) - w_r ||a||^2 / 2 (phi_d = 0).
+        let tracking = w.w_u * k * k / (2.0 * cfg.delta_t);
+        let (_, d) =
+            sim::statics::best_static_hold(env.model(), &targets_of(&env), tracking, w.w_r / 2.0)
+                .expect("QP");
+        assert!(
+            d.to_degrees() < 0.05,
+            "seed {seed}: optimum {} deg away",
+            d.to_degrees()
+        );
+    }
+    // At the literal scale (radians, Delta_t 1 s) the optimum sits degrees away: the check can
+    // tell.
+    let literal = EnvConfig {
+        tracking_scale: TrackingScale::Literal,
+        delta_t: 1.0,
+        ..EnvConfig::default()
+    };
+    let mut env = spine(literal);
+    let mut worst = 0.0f64;
+    for seed in 0..4 {
+        env.reset(Some(seed), None).expect("reset");
+        let (_, d) =
+            sim::statics::best_static_hold(env.model(), &targets_of(&env), 0.5, 0.005).expect("QP");
+        worst = worst.max(d.to_degrees());
+    }
+    assert!(worst > 0.5, "literal optimum only {worst} deg away");
+}
