@@ -1,7 +1,10 @@
 """ArtiSynth-RL client: Gymnasium environments whose simulations run on an ArtiSynth-RL server.
 
 >>> import gymnasium as gym, artisynth_rl
->>> env = gym.make("artisynth_rl/LumbarSpine-v0", base_url="http://127.0.0.1:8080")  # doctest: +SKIP
+>>> env = gym.make("artisynth_rl/LumbarSpine-v1", base_url="http://127.0.0.1:8080")  # doctest: +SKIP
+
+``LumbarSpine-v1`` is the paper's task as the server runs it by default; ``LumbarSpine-v0`` is the
+earlier task (MyoTorso strength, +-30 degree targets, the literal tracking scale: ``TASK_V0``).
 >>> envs = gym.make_vec("artisynth_rl/Point2Point-v0", num_envs=16,
 ...                     vectorization_mode="vector_entry_point")  # doctest: +SKIP
 
@@ -19,10 +22,13 @@ from .base import DEFAULT_URL, ArtiSynthBase, default_url, reward_from_terms
 from .envs import (
     POINT2POINT,
     SPINE,
+    TASK_V0,
     Point2PointEnv,
     Point2PointVectorEnv,
     SpineEnv,
+    SpineEnvV0,
     SpineVectorEnv,
+    task_config,
 )
 from .errors import (
     ArtiSynthError,
@@ -50,6 +56,7 @@ __all__ = [
     "DEFAULT_URL",
     "POINT2POINT",
     "SPINE",
+    "TASK_V0",
     "ArtiSynthBase",
     "ArtiSynthError",
     "ArtiSynthVecEnv",
@@ -66,6 +73,7 @@ __all__ = [
     "ServerError",
     "ServerUnavailableError",
     "SpineEnv",
+    "SpineEnvV0",
     "SpineVectorEnv",
     "StepBatch",
     "SymmetricActions",
@@ -75,16 +83,18 @@ __all__ = [
     "find_server_binary",
     "launch_server",
     "reward_from_terms",
+    "task_config",
 ]
 
-#: Gymnasium ids this package registers.
-ENV_IDS = ("artisynth_rl/LumbarSpine-v0", "artisynth_rl/Point2Point-v0")
+#: Gymnasium ids this package registers (``LumbarSpine-v1`` is the default task).
+ENV_IDS = ("artisynth_rl/LumbarSpine-v1", "artisynth_rl/Point2Point-v0", "artisynth_rl/LumbarSpine-v0")
 
 
 def _register() -> None:
     for env_id, entry, vector_entry in (
         (ENV_IDS[0], "artisynth_rl.envs:SpineEnv", "artisynth_rl.envs:make_spine_vec"),
         (ENV_IDS[1], "artisynth_rl.envs:Point2PointEnv", "artisynth_rl.envs:make_point2point_vec"),
+        (ENV_IDS[2], "artisynth_rl.envs:SpineEnvV0", "artisynth_rl.envs:make_spine_vec_v0"),
     ):
         if env_id not in registry:
             # No max_episode_steps: the server truncates after config.max_steps (30 by default).

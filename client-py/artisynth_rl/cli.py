@@ -91,7 +91,8 @@ def train_arguments(parser: argparse.ArgumentParser) -> None:
         elif hint == list[int]:
             group.add_argument(*flags, nargs="+", type=int, metavar="N", **kwargs)
         elif f.name == "env_id":
-            group.add_argument(*flags, choices=["LumbarSpine-v0", "Point2Point-v0"], metavar="ENV", **kwargs)
+            envs = ["LumbarSpine-v1", "LumbarSpine-v0", "Point2Point-v0"]
+            group.add_argument(*flags, choices=envs, metavar="ENV", **kwargs)
         elif f.name in ("algo", "observation", "action", "preset"):
             choices = {
                 "algo": ["ppo", "sb3"],

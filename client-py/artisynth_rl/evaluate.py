@@ -160,7 +160,8 @@ def error_e(excitations: Sequence[ArrayLike] | ArrayLike) -> Stat:
 def summarize(
     distances: Sequence[ArrayLike] | ArrayLike, excitations: Sequence[ArrayLike] | ArrayLike
 ) -> dict[str, Any]:
-    """The four metrics as ``{name: {"mean", "std"}}`` plus the final distance and sample counts."""
+    """The four metrics as ``{name: {"mean", "std"}}``, error_c and error_s over the second half of
+    each trial (``error_c_second_half``, ``error_s_second_half``), the final distance and sample counts."""
     d = _series(distances)
     finals = np.array([x[-1] for x in d if x.size])
     out: dict[str, Any] = {
@@ -172,6 +173,11 @@ def summarize(
             ("error_e", error_e, excitations),
         )
     }
+    # The paper's columns measure the tracking once the model is at the target: error_c and error_s
+    # over the second half of each trial, beside the whole-trial figures above.
+    half = [x[x.size // 2 :] for x in d]
+    out["error_c_second_half"] = error_c(half)._asdict()
+    out["error_s_second_half"] = error_s(half)._asdict()
     out["final_distance"] = _stat(finals)._asdict()
     out["final_distance_median"] = float(np.median(finals)) if finals.size else math.nan
     out["trials"] = len(d)
@@ -258,13 +264,11 @@ PAPER_TABLE1: tuple[dict[str, Any], ...] = (
 
 # -- controllers and trials ---------------------------------------------------------------------
 
-#: FDAT as the project recommends it for tracking: the paper's muscle strength (ArtiSynth scaled
-#: the Christophy forces by 100/46.6), the default tau and the reward's w_u and w_d, and a light
-#: magnitude weight w_r, whose pull towards zero otherwise leaves a steady error of tenths of a
-#: degree (sim/tests/fdat_tracking.rs).
+#: FDAT as the project recommends it for tracking: task v1's (the task's strength, force scale 1,
+#: the default tau and the reward's own weights, at the degree scale; sim/tests/fdat_tracking.rs).
 FDAT_RECOMMENDED: dict[str, Any] = {
-    "force_scale": 100.0 / 46.6,
-    "fdat": {"tau": 0.05, "w_u": None, "w_d": 1e-3, "w_r": 1e-4},
+    "force_scale": 1.0,
+    "fdat": {"tau": 0.05, "w_u": None, "w_d": 1e-3, "w_r": 1e-2},
 }
 #: FDAT with the server's defaults: the reward weights and MyoTorso's muscle strength.
 FDAT_DEFAULT: dict[str, Any] = {"force_scale": 1.0}
@@ -1301,8 +1305,8 @@ Evaluate a trained policy against FDAT as the paper's Table 1 does: --trials see
 target-reaching trials of --steps samples (terminate_on_success off), the same targets for every
 controller, the policy acting deterministically (its mean).
 
---fdat adds FDAT as the project recommends it (the paper's muscle strength, force scale
-100/46.6, tau 0.05, w_d 1e-3, w_r 1e-4; change them with --force-scale and --fdat-*);
+--fdat adds FDAT as the project recommends it (the task's strength, force scale 1, tau 0.05, the
+reward's w_d 1e-3 and w_r 1e-2; change them with --force-scale and --fdat-*);
 --fdat-default adds FDAT with the server's defaults (the reward weights, force scale 1); --zero
 adds zero excitation (the passive spine) as a reference. Give --policy several times for one row
 per policy. Each policy runs with the configuration it was trained with (max_steps and
@@ -1370,7 +1374,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "--force-scale",
         type=float,
         default=FDAT_RECOMMENDED["force_scale"],
-        help="FDAT's force_scale (default: 100/46.6)",
+        help="FDAT's force_scale, a multiplier on the task's strength (default: 1)",
     )
     p.add_argument("--fdat-tau", type=float, default=rec["tau"], help=f"FDAT's tau, s (default: {rec['tau']})")
     p.add_argument(

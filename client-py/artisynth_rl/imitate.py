@@ -52,7 +52,7 @@ __all__ = [
 ]
 
 #: FDAT as the expert: the project's recommended tracking settings (``evaluate.FDAT_RECOMMENDED``).
-FDAT_EXPERT: dict[str, Any] = {"tau": 0.05, "w_d": 1e-3, "w_r": 1e-4}
+FDAT_EXPERT: dict[str, Any] = {"tau": 0.05, "w_d": 1e-3, "w_r": 1e-2}
 
 #: CSV columns, one row per DAgger iteration.
 CSV_FIELDS = (
@@ -314,7 +314,7 @@ def imitate(args: ImitateArgs, log: Callable[[str], None] | None = None) -> Path
                     "state_dict": agent.state_dict(),
                     "obs_rms": rms.to_dict(),
                     "env": {
-                        "env_id": "artisynth_rl/LumbarSpine-v0",
+                        "env_id": "artisynth_rl/LumbarSpine-v1",
                         "model": envs.model,
                         "config": envs.config,
                         "observation": args.observation,

@@ -41,6 +41,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .envs import task_config
+
 if TYPE_CHECKING:
     from .ppo import Agent
 
@@ -282,7 +284,7 @@ class Policy:
     @property
     def config(self) -> dict[str, Any]:
         """The effective environment configuration trained with."""
-        return dict(self.data["env"]["config"])
+        return task_config(self.env_id, self.data["env"]["config"])
 
     @property
     def observation_mode(self) -> str:

@@ -49,6 +49,7 @@ from numpy.typing import NDArray
 from torch import nn
 from torch.distributions.normal import Normal
 
+from .envs import task_config
 from .policy import RunningMeanStd, command_line, fetch_model, load_policy_file, save_policy_file
 from .vector import ArtiSynthVectorEnv
 
@@ -66,7 +67,7 @@ __all__ = [
 ]
 
 #: Gymnasium ids (without the ``artisynth_rl/`` prefix) and their server models.
-ENVS = {"LumbarSpine-v0": "lumbar-spine", "Point2Point-v0": "point2point"}
+ENVS = {"LumbarSpine-v1": "lumbar-spine", "LumbarSpine-v0": "lumbar-spine", "Point2Point-v0": "point2point"}
 
 
 @dataclass
@@ -74,11 +75,12 @@ class Args:
     """Training arguments. The defaults are the paper's (REFERENCE.md section 5): the spine preset."""
 
     # -- experiment ---------------------------------------------------------------------------
-    env_id: str = "LumbarSpine-v0"
-    """environment: LumbarSpine-v0 (the paper's task, 210 muscles) or Point2Point-v0 (6 muscles)"""
+    env_id: str = "LumbarSpine-v1"
+    """environment: LumbarSpine-v1 (the paper's task, 210 muscles), LumbarSpine-v0 (the earlier
+    task: MyoTorso strength, +-30 degree targets, literal scale) or Point2Point-v0 (6 muscles)"""
     preset: str = "auto"
     """hyper-parameter preset: paper (the defaults shown here), point2point, or auto (paper for
-    LumbarSpine-v0, point2point for Point2Point-v0); options given on the command line override it"""
+    LumbarSpine-v1 and -v0, point2point for Point2Point-v0); options given on the command line override it"""
     algo: str = "ppo"
     """ppo (this file, with the stabilizing trick) or sb3 (stable-baselines3's PPO through the
     project's SB3 VecEnv adapter, with the same networks and hyper-parameters where SB3 has them)"""
@@ -279,7 +281,7 @@ def env_config(args: Args) -> dict[str, Any]:
         if not isinstance(extra, dict):
             raise ValueError("--env-config must be a JSON object")
         cfg.update(extra)
-    return cfg
+    return task_config(args.env_id, cfg)
 
 
 @contextmanager

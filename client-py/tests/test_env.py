@@ -25,7 +25,7 @@ from artisynth_rl import (
 from artisynth_rl.server import free_port
 
 P2P_ID = "artisynth_rl/Point2Point-v0"
-SPINE_ID = "artisynth_rl/LumbarSpine-v0"
+SPINE_ID = "artisynth_rl/LumbarSpine-v1"
 
 
 def rollout(env: gym.Env[Any, Any], seed: int, actions: np.ndarray) -> list[tuple[Any, ...]]:
@@ -127,6 +127,22 @@ def test_gymnasium_make_spine(server_url: str) -> None:
     obs, r, *_, info = env.step(env.action_space.sample())
     assert obs in env.observation_space and type(r) is float and "distance_deg" in info
     env.close()
+
+
+def test_task_v0_keeps_its_meaning(server_url: str) -> None:
+    """LumbarSpine-v0 runs the earlier task on a v1 server: its keys are filled in, never reinterpreted."""
+    v1 = gym.make(SPINE_ID, base_url=server_url)
+    v0 = gym.make("artisynth_rl/LumbarSpine-v0", base_url=server_url, config={"force_scale": 2.0})
+    c0, c1 = v0.unwrapped.config, v1.unwrapped.config  # type: ignore[attr-defined]
+    assert c1["strength"] == "paper" and c1["target_sampling"] == "holdable" and c1["tracking_scale"] == "degrees"
+    assert c0["strength"] == "myotorso" and c0["force_scale"] == 2.0
+    assert c0["target_range"]["flexion_deg"] == [-30.0, 30.0] and c0["target_sampling"] == "uniform"
+    assert c0["tracking_scale"] == "literal" and c0["delta_t"] == 1.0
+    # A stored v0 configuration keeps its explicit keys over the v0 defaults.
+    assert artisynth_rl.task_config("artisynth_rl/LumbarSpine-v0", {"delta_t": 0.5})["delta_t"] == 0.5
+    assert artisynth_rl.task_config("artisynth_rl/LumbarSpine-v1", {"delta_t": 0.5}) == {"delta_t": 0.5}
+    v0.close()
+    v1.close()
 
 
 def test_spaces_come_from_the_server(server_url: str) -> None:
@@ -232,7 +248,7 @@ def test_state_snapshot(server_url: str) -> None:
 
 
 def test_hold_says_which_targets_the_muscles_can_hold(server_url: str) -> None:
-    env = SpineEnv(server_url, config={"force_scale": 100 / 46.6})
+    env = SpineEnv(server_url)  # the paper's strength (task v1's default)
     flex = {"lateral_bending_deg": 0.0, "axial_rotation_deg": 0.0}
     env.reset(seed=0, options={"target": {"flexion_deg": 15.0, **flex}})
     h = env.hold()

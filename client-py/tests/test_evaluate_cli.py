@@ -50,7 +50,7 @@ def untrained_spine_policy(url: str, path: Path, action: str = "muscles") -> Pat
             "state_dict": agent.state_dict(),
             "obs_rms": RunningMeanStd((obs_dim,)).to_dict(),
             "env": {
-                "env_id": "artisynth_rl/LumbarSpine-v0",
+                "env_id": "artisynth_rl/LumbarSpine-v1",
                 "model": env.model,
                 "config": env.config,
                 "observation": env.config["observation"],
@@ -110,7 +110,7 @@ def test_evaluate_writes_the_table_the_trials_and_the_plots(server_url: str, tmp
     md = (out / "results.md").read_text()
     for row in (
         "| this run | PPO",
-        "| this run | FDAT (force scale 2.15",
+        "| this run | FDAT (force scale 1,",
         "| paper | FDAT | 8.00e-04",
         "| paper | RL (PPO)",
     ):
@@ -131,7 +131,11 @@ def test_evaluate_writes_the_table_the_trials_and_the_plots(server_url: str, tmp
     assert min(m["time_relative"] for m in metrics["metrics"].values()) == 1.0
     # The FDAT env ran the recommended settings on the policy's task.
     cfg = metrics["settings"]["effective_config"]["fdat"]
-    assert cfg["force_scale"] == pytest.approx(100 / 46.6) and cfg["fdat"]["w_d"] == 1e-3 and cfg["fdat"]["w_r"] == 1e-4
+    # One set of weights: the reward's (w_d 1e-3, w_r 1e-2), at the task's strength.
+    assert cfg["force_scale"] == 1.0 and cfg["fdat"]["w_d"] == 1e-3 and cfg["fdat"]["w_r"] == 1e-2
+    assert cfg["strength"] == "paper" and cfg["tracking_scale"] == "degrees"
+    for key in ("error_c_second_half", "error_s_second_half"):
+        assert np.isfinite(metrics["metrics"]["fdat"][key]["mean"])
     assert cfg["max_steps"] == 5 and cfg["terminate_on_success"] is False
     assert metrics["settings"]["effective_config"]["policy"]["max_steps"] == 5
 

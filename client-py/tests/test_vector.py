@@ -198,7 +198,7 @@ def test_make_vec_entry_point_and_symmetric(server_url: str) -> None:
     check_against_singles(venv, ref, 2, actions)
     venv.close()
     spine = gym.make_vec(
-        "artisynth_rl/LumbarSpine-v0", num_envs=2, vectorization_mode="vector_entry_point", base_url=server_url
+        "artisynth_rl/LumbarSpine-v1", num_envs=2, vectorization_mode="vector_entry_point", base_url=server_url
     )
     assert isinstance(spine, SpineVectorEnv)
     assert spine.single_observation_space.shape == (40,) and spine.single_action_space.shape == (210,)
