@@ -689,19 +689,23 @@ components:
             w_u: { type: number, minimum: 0, maximum: 1000000, default: 1.0 }
             w_d: { type: number, minimum: 0, maximum: 1000000, default: 0.001 }
             w_r: { type: number, minimum: 0, maximum: 1000000, default: 0.01 }
-        delta_t: { type: number, exclusiveMinimum: 0, maximum: 1000, default: 1.0 }
+        delta_t: { type: number, exclusiveMinimum: 0, maximum: 1000, default: 0.01, description: "Delta_t of phi_u = d^2 / (2 Delta_t), s (task v0: 1.0)." }
+        tracking_scale: { enum: [degrees, literal], default: degrees, description: "degrees: d in degrees, FDAT minimizes the reward's own terms; literal (task v0): d in radians, ArtiSynth's FDAT QP (docs/model.md)." }
         target_range:
           type: object
           additionalProperties: false
-          description: "[low, high] degrees, low <= high."
+          description: "[low, high] degrees, low <= high. Default: the lumbar flexion-extension range of motion; the original code's was flexion [-30, 30]."
           properties:
-            flexion_deg: { type: array, items: { type: number, minimum: -60, maximum: 60 }, minItems: 2, maxItems: 2, default: [-30, 30] }
+            flexion_deg: { type: array, items: { type: number, minimum: -60, maximum: 60 }, minItems: 2, maxItems: 2, default: [-16, 52] }
             lateral_bending_deg: { type: array, items: { type: number, minimum: -40, maximum: 40 }, minItems: 2, maxItems: 2, default: [0, 0] }
             axial_rotation_deg: { type: array, items: { type: number, minimum: -40, maximum: 40 }, minItems: 2, maxItems: 2, default: [0, 0] }
+        target_sampling: { enum: [holdable, uniform], default: holdable, description: "holdable: uniform in target_range, kept only if the muscles can hold it at rest with every activation at most hold_max_activation (at most 64 draws, else the neutral posture); uniform: any." }
+        hold_max_activation: { type: number, exclusiveMinimum: 0, maximum: 1, default: 0.9 }
         target_half_extent_m: { type: number, minimum: 0, maximum: 0.3, default: 0.1 }
         observation: { enum: [paper, full], default: paper }
         action: { enum: [muscles, groups], default: muscles }
-        force_scale: { type: number, exclusiveMinimum: 0, maximum: 10, default: 1.0 }
+        strength: { enum: [paper, myotorso], default: paper, description: "paper: per group, Christophy et al. 2012 x 100/46.6 (18,255 N); myotorso: the model file's (9,427 N)." }
+        force_scale: { type: number, exclusiveMinimum: 0, maximum: 10, default: 1.0, description: "Multiplier on the chosen strength." }
         fdat:
           type: object
           additionalProperties: false
@@ -736,6 +740,7 @@ components:
         distance: { type: number, description: "Task unit (spine degrees, point2point metres)." }
         distance_deg: { type: number }
         distance_m: { type: number }
+        holdable: { type: boolean, description: "Spine: whether the muscles can hold the target at rest with every activation at most config.hold_max_activation." }
     StepInfo:
       type: object
       required: [distance, phi_u, phi_d, phi_r, bonus, success, step, time, clipped, diverged]
@@ -743,7 +748,7 @@ components:
         distance: { type: number }
         distance_deg: { type: number }
         distance_m: { type: number }
-        phi_u: { type: number, description: "d^2 / (2 delta_t), d in radians or metres." }
+        phi_u: { type: number, description: "d^2 / (2 delta_t), d in degrees (tracking_scale degrees), radians (literal) or metres (point2point)." }
         phi_d: { type: number, description: "||a_t - a_{t-1}||^2 / 2." }
         phi_r: { type: number, description: "||a_t||^2 / 2." }
         bonus: { type: number }
@@ -972,7 +977,19 @@ components:
               name: { type: string }
               group: { type: string }
               side: { enum: [left, right, center] }
-              max_force: { type: number }
+              max_force: { type: number, description: "The model file's force, N (strength `myotorso`, force_scale 1)." }
+        strength:
+          type: object
+          description: Maximum isometric force totals of each named strength (`config.strength`) at force_scale 1 (docs/model.md).
+          properties:
+            default: { enum: [paper, myotorso] }
+            options:
+              type: object
+              additionalProperties:
+                type: object
+                properties:
+                  total_n: { type: number }
+                  groups_n: { type: object, additionalProperties: { type: number } }
         num_actions: { type: object, additionalProperties: { type: integer } }
         default_config: { $ref: "#/components/schemas/EnvConfig" }
         observation_space: { $ref: "#/components/schemas/BoxSpace" }

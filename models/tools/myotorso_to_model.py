@@ -42,10 +42,13 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 #: shear 435 N/mm, y axial compression 2420 N/mm, z lateral shear 523 N/mm.
 TRANSLATIONAL_STIFFNESS = (435e3, 2420e3, 523e3)
 
-#: Placeholder damping, not from the sources (the original springs had none). Chosen small but
-#: enough to damp the stiff axial mode at a 10 ms implicit step; the lead may retune. N s/m.
+#: Translational damping, N s/m (the original springs had none): the top of the axial damping of
+#: human lumbar discs measured by Izambert et al. (2003, Eur Spine J 12:562), 32-2094 N s/m at
+#: 5-30 Hz; it damps the stiff axial mode at a 10 ms implicit step. See docs/model.md, "Damping".
 TRANSLATIONAL_DAMPING = (2000.0, 2000.0, 2000.0)
-#: Placeholder rotational damping, N m s/rad (see above).
+#: Rotational damping, N m s/rad: chosen (no direct measurement in the sources); with it the
+#: passive sagittal swing is underdamped (damping ratio about 0.05), as lumbar motion segments
+#: are in Crisco et al. (2007, J Biomech 40:2767). See docs/model.md, "Damping".
 ROTATIONAL_DAMPING = (1.0, 1.0, 1.0)
 
 #: Cubic moment curves M = (p1 theta^2 + p2 |theta| + p3) theta, theta in degrees, M in N m.
