@@ -11,7 +11,7 @@
 //!
 //! `cargo run --release -p artisynth-sim --example task_domain -- [STRENGTH [SCALE [DELTA_T]]]`
 //! with STRENGTH `paper` (default) or `myotorso`, SCALE `degrees` (default) or `literal`; env
-//! `SEEDS` (default 20), `RESETS` (default 200), `SKIP` = comma list of parts (1-4) to skip.
+//! `SEEDS` (default 20), `RESETS` (default 200), `TAU` (FDAT's tau), `SKIP` = comma list of parts (1-4) to skip.
 use std::time::Instant;
 
 use sim::env::spine::{SpineTarget, SpineTask, SHARE};
@@ -29,6 +29,9 @@ fn main() {
     }
     if let Some(s) = args.get(3) {
         cfg.delta_t = s.parse().expect("delta_t");
+    }
+    if let Some(tau) = std::env::var("TAU").ok().and_then(|s| s.parse().ok()) {
+        cfg.fdat.tau = tau;
     }
     let env_n = |k: &str, d: u64| {
         std::env::var(k)
