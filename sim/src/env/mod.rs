@@ -739,21 +739,20 @@ impl Env {
         // Point2point's distance is in metres at either scale; its FDAT keeps ArtiSynth's QP.
         let literal = cfg.tracking_scale == TrackingScale::Literal
             || self.task.unit() == DistanceUnit::Metres;
-        match literal {
-            true => crate::fdat::FdatSettings {
+        if literal {
+            crate::fdat::FdatSettings {
                 tau: f.tau,
                 tracking: w_u,
                 change: w_d / self.params.timestep,
                 effort: w_r,
-            },
-            false => {
-                let k = 180.0 / std::f64::consts::PI;
-                crate::fdat::FdatSettings {
-                    tau: f.tau,
-                    tracking: w_u * k * k * f.tau * f.tau / (2.0 * cfg.delta_t),
-                    change: w_d / 2.0,
-                    effort: w_r / 2.0,
-                }
+            }
+        } else {
+            let k = 180.0 / std::f64::consts::PI;
+            crate::fdat::FdatSettings {
+                tau: f.tau,
+                tracking: w_u * k * k * f.tau * f.tau / (2.0 * cfg.delta_t),
+                change: w_d / 2.0,
+                effort: w_r / 2.0,
             }
         }
     }
