@@ -313,7 +313,7 @@ def imitate(args: ImitateArgs, log: Callable[[str], None] | None = None) -> Path
                     "state_dict": agent.state_dict(),
                     "obs_rms": rms.to_dict(),
                     "env": {
-                        "env_id": "artisynth_rl/LumbarSpine-v0",
+                        "env_id": "artisynth_rl/LumbarSpine-v1",
                         "model": envs.model,
                         "config": envs.config,
                         "observation": args.observation,
@@ -346,8 +346,8 @@ Train a policy on the lumbar spine by imitating FDAT (DAgger): at every step the
 controller (POST /envs/{id}/track) labels the state with its excitations, the policy is fitted
 to all labels so far, and from the second iteration on the policy drives the envs more and more
 (the expert drives a step with probability BETA_DECAY ** iteration). The policy acts on the 210
-muscles; FDAT runs with the project's recommended settings (tau 0.05 s, w_d 1e-3, w_r 1e-4) at
---force-scale. Without --server-url a local server is started.
+muscles; FDAT runs with the project's recommended settings (tau 0.05 s, the reward's w_d 1e-3 and
+w_r 1e-2) at --force-scale. Without --server-url a local server is started.
 
 The run directory gets progress.csv (one row per iteration, with the held-out distances) and
 policy.pt, a policy file that `artisynth-rl evaluate` reads and `artisynth-rl train
@@ -389,7 +389,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "--force-scale",
         type=float,
         default=d.force_scale,
-        help="muscle strength factor (default: 100/46.6, the paper's)",
+        help="a multiplier on the task's muscle strength (default: 1, the paper's)",
     )
     p.add_argument(
         "--observation", choices=["full", "paper"], default=d.observation, help="observation mode (default: full)"

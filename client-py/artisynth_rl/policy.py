@@ -53,6 +53,7 @@ from numpy.typing import NDArray
 
 from . import __version__
 from ._http import HttpClient
+from .envs import task_config
 from .vector import ArtiSynthVectorEnv
 
 if TYPE_CHECKING:
@@ -333,7 +334,7 @@ class Policy:
     @property
     def config(self) -> dict[str, Any]:
         """The effective environment configuration trained with."""
-        return dict(self.data["env"]["config"])
+        return task_config(self.env_id, self.data["env"]["config"])
 
     @property
     def observation_mode(self) -> str:

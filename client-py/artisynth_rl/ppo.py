@@ -54,6 +54,7 @@ from torch import nn
 
 from .agent import Agent, layer_init, mlp
 from .evaluate import evaluate_policy
+from .envs import task_config
 from .policy import (
     Policy,
     RunningMeanStd,
@@ -95,7 +96,7 @@ _Logger = RunLogger
 # -- the arguments ------------------------------------------------------------------------------
 
 #: Gymnasium ids (without the ``artisynth_rl/`` prefix) and their server models.
-ENVS = {"LumbarSpine-v0": "lumbar-spine", "Point2Point-v0": "point2point"}
+ENVS = {"LumbarSpine-v1": "lumbar-spine", "LumbarSpine-v0": "lumbar-spine", "Point2Point-v0": "point2point"}
 
 
 @dataclass
@@ -103,11 +104,12 @@ class Args:
     """Training arguments. The defaults are the paper's (docs/model.md, PPO as in the paper): the spine preset."""
 
     # -- experiment ---------------------------------------------------------------------------
-    env_id: str = "LumbarSpine-v0"
-    """environment: LumbarSpine-v0 (the paper's task, 210 muscles) or Point2Point-v0 (6 muscles)"""
+    env_id: str = "LumbarSpine-v1"
+    """environment: LumbarSpine-v1 (the paper's task, 210 muscles), LumbarSpine-v0 (the earlier
+    task: MyoTorso strength, +-30 degree targets, literal scale) or Point2Point-v0 (6 muscles)"""
     preset: str = "auto"
     """hyper-parameter preset: paper (the defaults shown here), point2point, or auto (paper for
-    LumbarSpine-v0, point2point for Point2Point-v0); options given on the command line override it"""
+    LumbarSpine-v1 and -v0, point2point for Point2Point-v0); options given on the command line override it"""
     algo: str = "ppo"
     """ppo (this file, with the stabilizing trick) or sb3 (stable-baselines3's PPO through the
     project's SB3 VecEnv adapter, with the same networks and hyper-parameters where SB3 has them)"""
@@ -308,7 +310,7 @@ def env_config(args: Args) -> dict[str, Any]:
         if not isinstance(extra, dict):
             raise ValueError("--env-config must be a JSON object")
         cfg.update(extra)
-    return cfg
+    return task_config(args.env_id, cfg)
 
 
 @contextmanager

@@ -39,11 +39,11 @@ file evaluation and the viewer read).
 
 EPILOG = """\
 examples:
-  artisynth-rl train --env LumbarSpine-v0 --total-timesteps 2000000 --eval-episodes 20
-  artisynth-rl train --env LumbarSpine-v0 --observation full --action groups
-  artisynth-rl train --env LumbarSpine-v0 --no-trick            # standard clipped PPO
+  artisynth-rl train --env LumbarSpine-v1 --total-timesteps 2000000 --eval-episodes 20
+  artisynth-rl train --env LumbarSpine-v1 --observation full --action groups
+  artisynth-rl train --env LumbarSpine-v1 --no-trick            # standard clipped PPO
   artisynth-rl train --env Point2Point-v0 --algo sb3
-  artisynth-rl train --env LumbarSpine-v0 --server-url http://a:8080 --server-url http://b:8080
+  artisynth-rl train --env LumbarSpine-v1 --server-url http://a:8080 --server-url http://b:8080
   artisynth-rl train --resume runs/RUN/checkpoints/last.pt --total-timesteps 4000000
 """
 

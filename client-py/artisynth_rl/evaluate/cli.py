@@ -25,8 +25,8 @@ Evaluate a trained policy against FDAT as the paper's Table 1 does: --trials see
 target-reaching trials of --steps samples (terminate_on_success off), the same targets for every
 controller, the policy acting deterministically (its mean).
 
---fdat adds FDAT as the project recommends it (the paper's muscle strength, force scale
-100/46.6, tau 0.05, w_d 1e-3, w_r 1e-4; change them with --force-scale and --fdat-*);
+--fdat adds FDAT as the project recommends it (the task's strength, force scale 1, tau 0.05, the
+reward's w_d 1e-3 and w_r 1e-2; change them with --force-scale and --fdat-*);
 --fdat-default adds FDAT with the server's defaults (the reward weights, force scale 1); --zero
 adds zero excitation (the passive spine) as a reference. Give --policy several times for one row
 per policy. Each policy runs with the configuration it was trained with (max_steps and
@@ -94,7 +94,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "--force-scale",
         type=float,
         default=FDAT_RECOMMENDED["force_scale"],
-        help="FDAT's force_scale (default: 100/46.6)",
+        help="FDAT's force_scale, a multiplier on the task's strength (default: 1)",
     )
     p.add_argument("--fdat-tau", type=float, default=rec["tau"], help=f"FDAT's tau, s (default: {rec['tau']})")
     p.add_argument(

@@ -131,7 +131,9 @@ def error_e(excitations: Sequence[ArrayLike] | ArrayLike) -> Stat:
 def summarize(
     distances: Sequence[ArrayLike] | ArrayLike, excitations: Sequence[ArrayLike] | ArrayLike
 ) -> dict[str, Any]:
-    """The four metrics as ``{name: {"mean", "std"}}`` plus the final distance and sample counts."""
+    """The four metrics as ``{name: {"mean", "std"}}``, error_c and error_s over the second half of
+    each trial (``error_c_second_half``, ``error_s_second_half``), the final distance and sample
+    counts."""
     d = _series(distances)
     finals = np.array([x[-1] for x in d if x.size])
     out: dict[str, Any] = {
@@ -143,6 +145,11 @@ def summarize(
             ("error_e", error_e, excitations),
         )
     }
+    # The paper's columns measure the tracking once the model is at the target: error_c and error_s
+    # over the second half of each trial, beside the whole-trial figures above.
+    half = [x[x.size // 2 :] for x in d]
+    out["error_c_second_half"] = error_c(half)._asdict()
+    out["error_s_second_half"] = error_s(half)._asdict()
     out["final_distance"] = _stat(finals)._asdict()
     out["final_distance_median"] = float(np.median(finals)) if finals.size else math.nan
     out["trials"] = len(d)

@@ -124,7 +124,7 @@ fn step_info_row(i: &StepInfo) -> [f64; 10] {
         i.step as f64,
         i.time,
         i.clipped as f64,
-        b(i.diverged),
+        b(i.diverged()),
     ]
 }
 
@@ -399,8 +399,8 @@ mod tests {
                     seed: None,
                     target: sim::env::Target::Point { position: [0.0; 3] },
                     distance: 0.5,
-                    distance_deg: None,
-                    distance_m: Some(0.5),
+                    unit: sim::env::DistanceUnit::Metres,
+                    holdable: None,
                 },
             );
             3

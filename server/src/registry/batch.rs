@@ -160,7 +160,7 @@ mod tests {
             .batch_step(Caller::ANONYMOUS, &[a.id, b.id], &actions, false)
             .expect("the batch goes on");
         assert!(is_fault(&items[0].transition) && items[0].transition.truncated);
-        assert!(!items[1].transition.info.diverged);
+        assert!(!items[1].transition.info.diverged());
         assert!(a.fault().is_some(), "no autoreset: still faulted");
         let items = reg
             .batch_step(Caller::ANONYMOUS, &[a.id, b.id], &actions, true)

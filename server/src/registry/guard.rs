@@ -35,27 +35,13 @@ pub(super) fn fault_transition(slot: &Slot, env: &Env) -> Transition {
         reward: 0.0,
         terminated: false,
         truncated: true,
-        info: StepInfo {
-            distance: 0.0,
-            distance_deg: None,
-            distance_m: None,
-            phi_u: 0.0,
-            phi_d: 0.0,
-            phi_r: 0.0,
-            bonus: 0.0,
-            success: false,
-            step: env.episode_steps(),
-            time: if time.is_finite() { time } else { 0.0 },
-            clipped: 0,
-            diverged: true,
-            divergence: None,
-        },
+        info: StepInfo::internal_fault(env.task().unit(), env.episode_steps(), time),
     }
 }
 
 /// True when `t` reports a fault (diverged without a simulation reason), not a divergence.
 pub fn is_fault(t: &Transition) -> bool {
-    t.info.diverged && t.info.divergence.is_none()
+    t.info.is_internal_fault()
 }
 
 /// The message of a caught panic.
@@ -275,7 +261,7 @@ mod tests {
         assert!(a.env.lock().is_ok(), "the lock is not poisoned");
         // Steps of the faulted env end the episode like a divergence, without stepping.
         let t = reg.step(&a, &[0.1; 6]).expect("a fault transition");
-        assert!(t.truncated && !t.terminated && t.info.diverged && is_fault(&t));
+        assert!(t.truncated && !t.terminated && t.info.diverged() && is_fault(&t));
         assert_eq!(t.observation.len(), a.observation_space.len());
         assert_eq!(t.info.step, 1, "not stepped");
         assert_eq!(t.reward, 0.0);
@@ -290,11 +276,11 @@ mod tests {
         reg.snapshot(&a).expect("a snapshot is still possible");
         // The other env goes on; a reset recovers the faulted one.
         let t = reg.step(&b, &[0.1; 6]).expect("b steps");
-        assert!(!t.info.diverged);
+        assert!(!t.info.diverged());
         reg.reset(&a, Some(3), None).expect("reset recovers");
         assert!(a.fault().is_none());
         let t = reg.step(&a, &[0.1; 6]).expect("a steps again");
-        assert!(!t.info.diverged && t.info.step == 1);
+        assert!(!t.info.diverged() && t.info.step == 1);
         assert_eq!(reg.stats().faults.load(Ordering::Relaxed), 1);
         assert_eq!(reg.stats().panics.load(Ordering::Relaxed), 0);
     }
@@ -313,6 +299,6 @@ mod tests {
         let t = reg.step(&a, &[0.1; 6]).expect("fault transition");
         assert!(is_fault(&t));
         reg.reset(&a, None, None).expect("recovers");
-        assert!(!reg.step(&a, &[0.1; 6]).expect("steps").info.diverged);
+        assert!(!reg.step(&a, &[0.1; 6]).expect("steps").info.diverged());
     }
 }

@@ -305,7 +305,7 @@ impl Registry {
         });
         slot.steps.fetch_add(1, Ordering::Relaxed);
         self.stats.steps.fetch_add(1, Ordering::Relaxed);
-        if t.info.diverged {
+        if t.info.diverged() {
             self.stats.diverged_steps.fetch_add(1, Ordering::Relaxed);
         }
     }

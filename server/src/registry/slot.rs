@@ -70,9 +70,9 @@ pub struct LastStep {
 impl Slot {
     /// A slot for `env`, created at `now_ms` (registry time), not faulted, one episode begun.
     pub(super) fn new(id: u64, model: &str, owner: Caller, env: Env, now_ms: u64) -> Slot {
-        let kind = match env.task() {
-            sim::env::Task::Spine(_) => TaskKind::Spine,
-            sim::env::Task::Point(_) => TaskKind::Point,
+        let kind = match env.task().kind() {
+            sim::env::TaskKind::Spine => TaskKind::Spine,
+            sim::env::TaskKind::Point => TaskKind::Point,
         };
         Slot {
             id,
