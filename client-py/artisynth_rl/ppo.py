@@ -53,8 +53,8 @@ from numpy.typing import NDArray
 from torch import nn
 
 from .agent import Agent, layer_init, mlp
-from .evaluate import evaluate_policy
 from .envs import task_config
+from .evaluate import evaluate_policy
 from .policy import (
     Policy,
     RunningMeanStd,
