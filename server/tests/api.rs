@@ -1097,9 +1097,11 @@ async fn hold_tells_whether_the_muscles_can_hold_the_target() {
         .json();
     assert_eq!(h["holdable"], false, "{h}");
     assert!(h["residual_nm"].as_f64().is_some_and(|r| r > 1.0));
+    // With Millard's curves (docs/muscle-model.md) the lower lumbar level gives out first at
+    // -25 degrees (it was L1_L2 with the earlier closed-form curves).
     assert_eq!(
-        h["worst_joint"], "L1_L2",
-        "the upper lumbar level gives out first"
+        h["worst_joint"], "L4_L5",
+        "the lower lumbar level gives out first"
     );
     // The point model has no posture target.
     let p = create(&app, json!({"model": "point2point"})).await;
