@@ -225,3 +225,33 @@ def test_help() -> None:
     assert p.returncode == 0
     for flag in ("--policy", "--fdat", "--fdat-default", "--trials", "--steps", "--state-every", "--force-scale"):
         assert flag in p.stdout, flag
+
+
+def test_task_v1_re_evaluates_an_earlier_task_on_the_faithful_one(server_url: str, tmp_path: Path) -> None:
+    """``--task v1``: a v0 policy keeps only its observation and action modes; FDAT and the policy
+    then run on task v1's defaults (the same targets); ``--task trained`` keeps the v0 task."""
+    import argparse
+
+    from artisynth_rl.envs import TASK_V0
+    from artisynth_rl.evaluate import add_parser
+    from artisynth_rl.evaluate.cli import _controllers
+    from artisynth_rl.policy import load_policy_file
+
+    path = untrained_spine_policy(server_url, tmp_path / "v1.pt", action="groups")
+    data = load_policy_file(path)
+    data["env"]["env_id"] = "artisynth_rl/LumbarSpine-v0"
+    data["env"]["config"] = {k: v for k, v in data["env"]["config"].items() if k not in TASK_V0}
+    data["env"]["config"]["force_scale"] = 2.0
+    v0 = save_policy_file(tmp_path / "v0.pt", data)
+    parser = argparse.ArgumentParser()
+    add_parser(parser.add_subparsers(dest="command"))
+    for task, strength in (("trained", "myotorso"), ("v1", None)):
+        ns = parser.parse_args(["evaluate", "--policy", str(v0), "--fdat", "--task", task])
+        policy, fdat = _controllers(ns, steps=5)
+        assert policy.config.get("strength") == strength, (task, policy.config)
+        assert fdat.config.get("strength") == strength
+        assert policy.config["action"] == "groups" and policy.config["max_steps"] == 5
+        if task == "v1":
+            assert "force_scale" not in policy.config and "target_range" not in policy.config
+        else:
+            assert policy.config["force_scale"] == 2.0

@@ -204,7 +204,7 @@ def test_one_set_of_fdat_settings() -> None:
     from artisynth_rl.imitate import FDAT_EXPERT, ImitateArgs
 
     assert FDAT_EXPERT is FDAT_RECOMMENDED["fdat"]
-    assert ImitateArgs().force_scale == FDAT_RECOMMENDED["force_scale"] == pytest.approx(100 / 46.6)
+    assert ImitateArgs().force_scale == FDAT_RECOMMENDED["force_scale"] == 1.0  # task v1: the task's own strength
     parser = argparse.ArgumentParser()
     add_parser(parser.add_subparsers(dest="command"))
     ns = parser.parse_args(["evaluate"])

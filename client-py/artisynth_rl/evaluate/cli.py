@@ -132,8 +132,20 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="controllers in --example (policy, policy-2, fdat, fdat-default, zero; default: all)",
     )
     p.add_argument("--torch-threads", type=int, default=1, help="torch threads while timing the policy (default: 1)")
+    p.add_argument(
+        "--task",
+        choices=["trained", "v1"],
+        default="trained",
+        help="the task every controller runs: trained (the first policy's, each policy its own: the "
+        "default) or v1 (task v1's defaults for all, each policy keeping only its observation and "
+        "action modes: re-evaluates policies of an earlier task on the faithful one)",
+    )
     return p
 
+
+#: The configuration keys that make a policy's interface (what it sees and what it drives), kept by
+#: ``--task v1``; every other key (strength, targets, scale, weights) takes task v1's default.
+INTERFACE_KEYS = ("observation", "action")
 
 #: How a policy file's ``algo`` is named in the table.
 ALGO_NAMES = {"ppo": "PPO", "sb3-ppo": "SB3 PPO", "dagger-fdat": "DAgger on FDAT"}
@@ -150,9 +162,12 @@ def _controllers(ns: argparse.Namespace, steps: int) -> list[Controller]:
         if policy.model_name != "lumbar-spine":
             raise ValueError(f"{path} was trained on {policy.model_name!r}; evaluate compares on the lumbar spine")
         kw = policy.env_kwargs(**task)
+        if ns.task == "v1":
+            kept = {key: policy.config[key] for key in INTERFACE_KEYS if key in policy.config}
+            kw = {"model": kw["model"], "config": {**kept, **task}}
         if k == 0:  # FDAT runs on the first policy's task
             model = str(kw["model"])
-            base = dict(policy.config)
+            base = dict(policy.config) if ns.task == "trained" else {}
         where = Path(path)
         shown = f"{where.parent.name}/{where.name}" if where.parent.name else where.name
         algo = ALGO_NAMES.get(str(policy.data.get("algo")), str(policy.data.get("algo")))
