@@ -146,7 +146,7 @@ def test_markdown_table_has_both_rows_and_the_paper() -> None:
         ctrls, {"policy": [trial], "fdat": [trial]}, metrics, {"trials": 1, "steps": 2, "seed": 1}, None, [], []
     )
     md = markdown_table(ev)
-    assert "| this run | PPO | 1.5 ± 0.5 |" in md
+    assert "| this run | PPO | 2 ± 0 | 0 ± 0 | 2 / 0 | 1.5 ± 0.5 |" in md  # second half, worst trial, whole trial
     assert "| 50.0 us | 1.0 |" in md and "| 545.0 us | 10.9 |" in md
     assert "| paper | FDAT | 8.00e-04 |" in md and "| paper | RL (PPO) | 6.825 |" in md
     assert "flexion 0..15 deg" in md and "1 trials" in md

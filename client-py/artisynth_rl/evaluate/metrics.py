@@ -150,6 +150,10 @@ def summarize(
     half = [x[x.size // 2 :] for x in d]
     out["error_c_second_half"] = error_c(half)._asdict()
     out["error_s_second_half"] = error_s(half)._asdict()
+    # The worst trial's second-half mean and standard deviation (the paper's FDAT row holds in every trial).
+    per_trial = [(float(np.mean(x)), float(np.std(x))) for x in half if x.size]
+    out["error_c_second_half_max"] = max((c for c, _ in per_trial), default=math.nan)
+    out["error_s_second_half_max"] = max((s for _, s in per_trial), default=math.nan)
     out["final_distance"] = _stat(finals)._asdict()
     out["final_distance_median"] = float(np.median(finals)) if finals.size else math.nan
     out["trials"] = len(d)

@@ -70,21 +70,31 @@ def _rel(x: float) -> str:
 def markdown_table(ev: Evaluation) -> str:
     """The metrics table (this run, then the paper's Table 1) and the flexion/extension breakdown, as Markdown."""
     lines = [
-        "| | method | error_c (deg) | error_s (deg) | error_t | error_e | time per action | time (relative) "
-        "| final distance (deg) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| | method | error_c (deg) | error_s (deg) | worst trial: error_c / error_s | whole trial: error_c | "
+        "error_s | error_t | error_e | time per action | time (relative) | final distance (deg) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in ev.controllers:
         m = ev.metrics[c.name]
+        half_c, half_s = m.get("error_c_second_half"), m.get("error_s_second_half")
+        worst_c = _fmt(m.get("error_c_second_half_max", math.nan))
+        worst = f"{worst_c} / {_fmt(m.get('error_s_second_half_max', math.nan))}"
         lines.append(
-            f"| this run | {c.label} | {_pm(m['error_c'])} | {_pm(m['error_s'])} | {_pm(m['error_t'])} | "
+            f"| this run | {c.label} | {_pm(half_c) if half_c else '-'} | {_pm(half_s) if half_s else '-'} | {worst} | "
+            f"{_pm(m['error_c'])} | {_pm(m['error_s'])} | {_pm(m['error_t'])} | "
             f"{_pm(m['error_e'])} | {_us(m['time_us'])} | {_rel(m['time_relative'])} | {_pm(m['final_distance'])} |"
         )
     for p in PAPER_TABLE1:
         lines.append(
-            f"| paper | {p['method']} | {_pm(p['error_c'])} | {_pm(p['error_s'])} | {_pm(p['error_t'])} | "
+            f"| paper | {p['method']} | {_pm(p['error_c'])} | {_pm(p['error_s'])} | - | - | - | {_pm(p['error_t'])} | "
             f"{_pm(p['error_e'])} | - | {p['time']:.1f} | - |"
         )
+    lines.append("")
+    lines.append(
+        "error_c and error_s are the paper's columns: over the second half of each trial (samples 51-100 of 100), "
+        "once the model is at the target; the worst trial's second-half mean and standard deviation beside them; "
+        "the whole-trial figures (the approach from upright included) after."
+    )
     out = "\n".join(lines) + "\n"
     thr = ev.success_threshold_deg
     bl = [
