@@ -56,7 +56,7 @@ def task_config(env_id: str, config: Mapping[str, Any] | None = None) -> dict[st
 
 
 class SpineEnv(ArtiSynthBase):
-    """Target reaching with the lumbar spine (REFERENCE.md section 4).
+    """Target reaching with the lumbar spine (docs/model.md, The task).
 
     Paper observation: 40 values in [-1, 1] (L1..L5 orientations and their targets); action: 210
     muscle excitations in [0, 1] (or [-1, 1] with ``symmetric_actions=True``). ``info`` has

@@ -494,7 +494,7 @@ mod tests {
 
     #[test]
     fn mirrored_targets_need_mirrored_effort() {
-        // The model is left-right symmetric (REFERENCE.md's mirrored LTpT_T12_l), so bending to
+        // The model is left-right symmetric (its LTpT_T12_l mirrored: docs/model.md, Muscles), so bending to
         // either side is equally hard.
         use crate::env::spine::{SpineTarget, SpineTask};
         let model = crate::model::builtin::load("lumbar-spine").expect("model");

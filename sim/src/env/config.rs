@@ -24,7 +24,7 @@ impl ConfigError {
     }
 }
 
-/// Reward weights (paper eq. 5; REFERENCE.md §4).
+/// Reward weights (paper eq. 5; docs/model.md, The task).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Weights {

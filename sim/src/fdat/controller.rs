@@ -1,5 +1,5 @@
 //! The FDAT controller: per step, target velocities from the pose error, the linearization of the
-//! next-step velocities in the excitations, and the box QP (REFERENCE.md section 6):
+//! next-step velocities in the excitations, and the box QP (docs/model.md, FDAT):
 //!
 //! ```text
 //! minimize  c_u ||Hv a - (v* - v_base)||^2 + c_d ||a - a0||^2 + c_r ||a||^2

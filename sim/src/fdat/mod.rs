@@ -1,6 +1,6 @@
 //! Forward-dynamics assisted tracking (FDAT): per step, linearize the next-step velocities in the
 //! muscle excitations and solve a box-constrained quadratic program for the excitations
-//! (see REFERENCE.md section 6).
+//! (see docs/model.md, FDAT).
 //!
 //! - [`linearize`]: `u1(e) = u_base + Hv e` through the implicit step, activation included;
 //! - the QP itself is solved by [`crate::qp`] (exact, dense and diagonal-plus-low-rank), which

@@ -204,7 +204,7 @@ pub struct WrapSurfaceSpec {
     pub radius: f64,
 }
 
-/// Group-level muscle architecture (REFERENCE.md section 3).
+/// Group-level muscle architecture (docs/model.md, Muscles).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MuscleGroupSpec {

@@ -754,7 +754,7 @@ impl Model {
     }
 
     /// Fill optimal fiber and tendon slack lengths from the reference-pose path lengths
-    /// (REFERENCE.md section 3): `l0 = Lopt (SL / 2.8) cos(alpha) + Ls`, `Ls = rho Lopt`, so
+    /// (docs/model.md, Muscles): `l0 = Lopt (SL / 2.8) cos(alpha) + Ls`, `Ls = rho Lopt`, so
     /// `Lopt = l0 / ((SL / 2.8) cos(alpha) + rho)`. Values given explicitly in the file win.
     fn derive_muscle_lengths(&mut self) -> Result<(), ModelError> {
         let poses = crate::kinematics::reference_poses(self);
