@@ -593,11 +593,7 @@ mod tests {
                 None,
             )
             .expect("solvable");
-            let mut h = a.transpose() * &a * 2.0;
-            for i in 0..n {
-                h[(i, i)] += d[i];
-            }
-            let h = (&h + h.transpose()) * 0.5;
+            let h = dense_low_rank(&d, &a, &(&a * 2.0));
             assert!(relative_kkt(&h, &g, &lo, &hi, &sol.x) <= 1e-12);
             let dense = solve_dense(&h, &g, &lo, &hi, &opts, None).expect("solvable");
             assert!((&sol.x - &dense.x).amax() <= 1e-9 * (1.0 + dense.x.amax()));

@@ -327,11 +327,7 @@ mod tests {
                 None,
             )
             .expect("solvable");
-            let mut h = a.transpose() * &a * 1.5;
-            for i in 0..n {
-                h[(i, i)] += d[i];
-            }
-            let h = (&h + h.transpose()) * 0.5;
+            let h = dense_low_rank(&d, &a, &(&a * 1.5));
             let dense = solve_dense(&h, &g, &lo, &hi, &opts, None).expect("solvable");
             assert!((&sol.x - &dense.x).amax() <= 1e-10, "m = {m}, n = {n}");
             assert_matches_clarabel(&h, &g, &lo, &hi, &sol, "low rank small");
@@ -360,11 +356,7 @@ mod tests {
                 None,
             )
             .expect("solvable");
-            let mut h = a.transpose() * DMatrix::from_diagonal(&w) * &a;
-            for i in 0..n {
-                h[(i, i)] += d[i];
-            }
-            let h = (&h + h.transpose()) * 0.5;
+            let h = dense_low_rank(&d, &a, &(DMatrix::from_diagonal(&w) * &a));
             assert_matches_clarabel(&h, &g, &lo, &hi, &sol, "diagonal W");
         }
     }
@@ -494,11 +486,7 @@ mod tests {
             let o = QpOptions::default();
             let sol = solve_low_rank(&d, &a, LowRankWeight::Scalar(0.7), &g, &lo, &hi, &o, None)
                 .expect("solvable");
-            let mut h = a.transpose() * &a * 0.7;
-            for i in 0..n {
-                h[(i, i)] += d[i];
-            }
-            let h = (&h + h.transpose()) * 0.5;
+            let h = dense_low_rank(&d, &a, &(&a * 0.7));
             for i in 0..n {
                 prop_assert!(lo[i] <= sol.x[i] && sol.x[i] <= hi[i]);
             }

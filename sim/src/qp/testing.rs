@@ -7,6 +7,20 @@ use rand_chacha::ChaCha8Rng;
 
 use super::{kkt_residual, QpSolution, VarState};
 
+/// The dense, exactly symmetric form of the low-rank Hessian `diag(d) + A^T W A` (`w_a` = `W A`,
+/// e.g. `&a * 2.0` or `DMatrix::from_diagonal(&w) * &a`).
+pub(super) fn dense_low_rank(
+    d: &DVector<f64>,
+    a: &DMatrix<f64>,
+    w_a: &DMatrix<f64>,
+) -> DMatrix<f64> {
+    let mut h = a.transpose() * w_a;
+    for i in 0..d.len() {
+        h[(i, i)] += d[i];
+    }
+    (&h + h.transpose()) * 0.5
+}
+
 /// Reference solution by clarabel (interior point): box as `[I; -I] x <= [hi; -lo]` rows in
 /// the nonnegative cone, `lo == hi` as zero-cone rows.
 pub(super) fn clarabel_box(
