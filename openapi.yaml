@@ -772,7 +772,7 @@ components:
             w_r: { type: number, minimum: 0, maximum: 1000000, default: 0.01 }
         delta_t: { type: number, exclusiveMinimum: 0, maximum: 1000, default: 0.01, description: "Delta_t of phi_u = d^2 / (2 Delta_t), s (task v0: 1.0)." }
         tracking_scale: { enum: [degrees, literal], default: degrees, description: "degrees: d in degrees, FDAT minimizes the reward's own terms; literal (task v0): d in radians, ArtiSynth's FDAT QP (docs/model.md)." }
-        tracking_penalty: { enum: [squared, linear], default: squared, description: "Form of the reward's distance term: squared, the paper's phi_u = d^2 / (2 delta_t); linear, phi_u = |d| (a training option; FDAT's QP keeps the squared form; docs/model.md)." }
+        tracking_penalty: { enum: [squared, linear, log], default: squared, description: "Form of the reward's distance term: squared, the paper's phi_u = d^2 / (2 delta_t); linear, phi_u = |d|; log, phi_u = ln(1 + |d|) (linear and log are training options; FDAT's QP keeps the squared form; docs/model.md)." }
         target_range:
           type: object
           additionalProperties: false
@@ -830,7 +830,7 @@ components:
         distance: { type: number }
         distance_deg: { type: number }
         distance_m: { type: number }
-        phi_u: { type: number, description: "d^2 / (2 delta_t) (|d| with tracking_penalty linear), d in degrees (tracking_scale degrees), radians (literal) or metres (point2point)." }
+        phi_u: { type: number, description: "d^2 / (2 delta_t) (|d| with tracking_penalty linear, ln(1 + |d|) with log), d in degrees (tracking_scale degrees), radians (literal) or metres (point2point)." }
         phi_d: { type: number, description: "||a_t - a_{t-1}||^2 / 2." }
         phi_r: { type: number, description: "||a_t||^2 / 2." }
         bonus: { type: number }

@@ -87,7 +87,7 @@ fn reward_is_the_papers_formula_on_the_reported_terms() {
 }
 
 #[test]
-fn the_linear_penalty_changes_phi_u_and_nothing_else() {
+fn the_linear_and_log_penalties_change_phi_u_and_nothing_else() {
     let run = |penalty| {
         let cfg = EnvConfig {
             terminate_on_success: false,
@@ -104,20 +104,24 @@ fn the_linear_penalty_changes_phi_u_and_nothing_else() {
             .collect::<Vec<_>>()
     };
     let sq = run(TrackingPenalty::Squared);
-    let lin = run(TrackingPenalty::Linear);
     let w = EnvConfig::default().weights;
-    for (a, b) in sq.iter().zip(&lin) {
-        // The same physics and target: only the distance term's form differs.
-        assert_eq!(a.observation, b.observation);
-        assert_eq!(a.info.distance, b.info.distance);
-        assert_eq!(b.info.phi_u, b.info.distance);
-        assert!(
-            a.info.phi_u > b.info.phi_u,
-            "d > 0.02 degrees: d^2/0.02 > d"
-        );
-        let expected =
-            b.info.bonus - w.w_u * b.info.phi_u - w.w_d * b.info.phi_d - w.w_r * b.info.phi_r;
-        assert!((b.reward - expected).abs() < 1e-12 * expected.abs().max(1.0));
+    for (penalty, phi) in [
+        (TrackingPenalty::Linear, (|d: f64| d) as fn(f64) -> f64),
+        (TrackingPenalty::Log, |d: f64| d.ln_1p()),
+    ] {
+        for (a, b) in sq.iter().zip(&run(penalty)) {
+            // The same physics and target: only the distance term's form differs.
+            assert_eq!(a.observation, b.observation);
+            assert_eq!(a.info.distance, b.info.distance);
+            assert_eq!(b.info.phi_u, phi(b.info.distance), "{penalty:?}");
+            assert!(
+                a.info.phi_u > b.info.phi_u,
+                "d > 0.02 degrees: d^2/0.02 > d >= ln(1 + d)"
+            );
+            let expected =
+                b.info.bonus - w.w_u * b.info.phi_u - w.w_d * b.info.phi_d - w.w_r * b.info.phi_r;
+            assert!((b.reward - expected).abs() < 1e-12 * expected.abs().max(1.0));
+        }
     }
 }
 

@@ -151,7 +151,12 @@ fn config_json() -> impl Strategy<Value = Value> {
             ),
             entry(
                 "tracking_penalty",
-                prop::sample::select(vec![json!("squared"), json!("linear"), json!("abs")]),
+                prop::sample::select(vec![
+                    json!("squared"),
+                    json!("linear"),
+                    json!("log"),
+                    json!("abs"),
+                ]),
             ),
         ),
     )
@@ -198,7 +203,9 @@ fn expected_valid(c: &Value) -> bool {
         })
         && num("hold_max_activation", &|x| x > 0.0 && x <= 1.0)
         && absent_or(get("tracking_scale"), |v| v == "degrees" || v == "literal")
-        && absent_or(get("tracking_penalty"), |v| v == "squared" || v == "linear")
+        && absent_or(get("tracking_penalty"), |v| {
+            v == "squared" || v == "linear" || v == "log"
+        })
         && sub_num("fdat", "tau", &|x| x > 0.0 && x <= 10.0)
         && absent_or(get("fdat"), |f| {
             ["w_u", "w_r"]

@@ -120,6 +120,10 @@ pub enum TrackingPenalty {
     /// `phi_u = |d|`, d in the reward's distance unit: a slope that does not vanish near the
     /// target (docs/model.md, "Reward options"). Not the paper's; a training option.
     Linear,
+    /// `phi_u = ln(1 + |d|)`, d in the reward's distance unit: the linear slope at the target,
+    /// falling as `1 / (1 + |d|)` away from it, so the approach weighs less against the hold
+    /// (docs/model.md, "Reward options"). Not the paper's; a training option.
+    Log,
 }
 
 /// What the agent observes.

@@ -8,8 +8,8 @@ use super::config::{TrackingPenalty, Weights};
 /// The unweighted terms of one step's reward.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RewardTerms {
-    /// Distance term `d^2 / (2 Delta_t)` (or `|d|`, [`TrackingPenalty::Linear`]), d in the
-    /// reward's distance unit.
+    /// Distance term `d^2 / (2 Delta_t)` (or `|d|`, [`TrackingPenalty::Linear`], or
+    /// `ln(1 + |d|)`, [`TrackingPenalty::Log`]), d in the reward's distance unit.
     pub phi_u: f64,
     /// Excitation-change term `||a_t - a_{t-1}||^2 / 2`.
     pub phi_d: f64,
@@ -53,6 +53,7 @@ impl RewardTerms {
             phi_u: match penalty {
                 TrackingPenalty::Squared => distance * distance / (2.0 * delta_t),
                 TrackingPenalty::Linear => distance.abs(),
+                TrackingPenalty::Log => distance.abs().ln_1p(),
             },
             phi_d,
             phi_r,
@@ -92,5 +93,16 @@ mod tests {
         let sq = RewardTerms::with_penalty(TrackingPenalty::Squared, 0.2, 0.5, &[0.5], &[0.1], 0.0);
         assert_eq!(sq, RewardTerms::new(0.2, 0.5, &[0.5], &[0.1], 0.0));
         assert!((t.phi_r - sq.phi_r).abs() < 1e-15 && (t.phi_d - sq.phi_d).abs() < 1e-15);
+    }
+
+    #[test]
+    fn the_log_penalty_has_the_linear_slope_at_the_target_and_flattens_away() {
+        let at = |d: f64| RewardTerms::with_penalty(TrackingPenalty::Log, d, 0.5, &[], &[], 0.0);
+        assert!((at(-9.0).phi_u - 10f64.ln()).abs() < 1e-15);
+        assert_eq!(at(0.0).phi_u, 0.0);
+        let h = 1e-6;
+        assert!(((at(h).phi_u - at(0.0).phi_u) / h - 1.0).abs() < 1e-5);
+        let slope_at_9 = (at(9.0 + h).phi_u - at(9.0 - h).phi_u) / (2.0 * h);
+        assert!((slope_at_9 - 0.1).abs() < 1e-6, "{slope_at_9}");
     }
 }
