@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
 # Where the instructions of one 10 ms lumbar-spine step go: callgrind on `sim-tool bench-step`
-# (release build), collecting only inside `sim::step`, printed as inclusive instructions per step
+# (release build), collecting only inside `sim::integrator::step_in_range` (what `step` runs after
+# its input check; a pattern that also matched `step` itself would toggle collection on there and
+# off again inside it), printed as inclusive instructions per step
 # for the step's stages. Usage: bench/profile_step.sh [SIM_TOOL] [STEPS]
 # (default target/release/sim-tool, 400 steps; needs valgrind).
 set -euo pipefail
 tool=${1:-target/release/sim-tool}
 steps=${2:-400}
 out=$(mktemp /tmp/callgrind.step.XXXXXX)
-valgrind --tool=callgrind --callgrind-out-file="$out" --toggle-collect='sim::integrator::step*' \
+valgrind --tool=callgrind --callgrind-out-file="$out" --toggle-collect='sim::integrator::step_in_range' \
     "$tool" bench-step --model lumbar-spine --steps "$steps" >/dev/null 2>&1
 # A function's inclusive cost is split over entries "FILE:FUNCTION" (FILE being each source file
 # whose code was inlined into it); the entry of the file it is called as holds the whole cost,
