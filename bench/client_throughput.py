@@ -3,8 +3,8 @@
 own time for the same batches, and MuJoCo stepping MyoTorso in-process, all in one run.
 
     cargo build --release -p artisynth-server
-    .venv/bin/python bench/client_throughput.py [--url URL] [--sizes 1,16,64,256] [--seconds 2] [--repeats 3]
-                                                [--markdown results.md]
+    .venv/bin/python bench/client_throughput.py [--url URL] [--sizes 1,16,64,256] [--connections 1,2]
+                                                [--seconds 2] [--repeats 3] [--markdown results.md]
 
 Without ``--url`` it starts the server with ``launch_server()`` (``$ARTISYNTH_SERVER_BIN`` or
 ``target/release/artisynth-server``). Rows:
@@ -13,18 +13,21 @@ Without ``--url`` it starts the server with ``launch_server()`` (``$ARTISYNTH_SE
 - single env, JSON: ``SpineEnv.step`` round trips (one 210-float action each way as JSON), and the
   same for point2point, whose physics is negligible, so its time is the HTTP + JSON round trip.
 - vector env, N: ``ArtiSynthVectorEnv.step`` (one binary batch request per step, same-step
-  autoreset), env-steps per second = N x batches per second.
+  autoreset), env-steps per second = N x batches per second; with C connections per server
+  (``connections_per_server``) each step sends C requests of N / C environments, so the server
+  steps one while the client encodes or decodes another.
 - server in-process: the server's own time for those ``/batch/step`` requests, read from its
   ``/metrics`` latency histogram (request body read to response written, stepping included;
   network and Python excluded). The server has no benchmark route, so this is its in-process
-  batch rate as measured by the server while serving them.
+  batch rate as measured by the server while serving them (from the one-connection rows: with
+  several connections the requests overlap and their times do not add up to a rate).
 - physics only: ``sim-tool bench-step`` (release build), this project's step alone on one core,
   for reference (the ceiling the server's batch rate approaches per core).
 - MuJoCo: MyoTorso (210 muscles, ``models/tools/myotorso.py`` ``load_model()``) in this
   process, 5 x 2 ms physics steps per 10 ms control step, as ``bench/physics_vs_mujoco.py`` does.
 
-The goals (issue 4): the 64-env vector env at least 20 x MuJoCo and 70 % of the server's
-in-process rate; a single JSON step round trip under 0.3 ms.
+The goals: the 64-env vector env at least 20 x MuJoCo and 90 % of the server's in-process rate
+(docs/benchmarks.md); a single JSON step round trip under 0.3 ms.
 """
 
 from __future__ import annotations
@@ -151,8 +154,10 @@ def bench_single(url: str, model: str, seconds: float, metrics: HttpClient) -> t
     return Row(f"single env, JSON step ({model}, {d} actions)", calls / elapsed, us, note), server_us
 
 
-def bench_vector(url: str, model: str, n: int, seconds: float, metrics: HttpClient) -> tuple[Row, float | None]:
-    venv = ArtiSynthVectorEnv(n, url, model)
+def bench_vector(
+    url: str, model: str, n: int, seconds: float, metrics: HttpClient, connections: int = 1
+) -> tuple[Row, float | None]:
+    venv = ArtiSynthVectorEnv(n, url, model, connections_per_server=connections)
     venv.reset(seed=0)
     acts = actions_for(np.random.default_rng(n), venv.action_space.shape)
 
@@ -163,6 +168,9 @@ def bench_vector(url: str, model: str, n: int, seconds: float, metrics: HttpClie
         calls, elapsed = timed(step, seconds)
     venv.close()
     rate = calls * n / elapsed
+    if connections > 1:
+        label = f"vector env, binary batch, N = {n} ({model}), {connections} connections"
+        return Row(label, rate, elapsed / calls * 1e6, ""), None
     server_rate = srv[1] * n / srv[0] if srv else None
     note = ""
     if server_rate is not None:
@@ -237,6 +245,9 @@ def run(url: str, args: argparse.Namespace) -> str:
     }
     for n in args.sizes:
         jobs[f"vec{n}"] = lambda n=n: bench_vector(url, args.model, n, sec, metrics)
+        for c in args.connections:
+            if c > 1 and n >= 2 * c:
+                jobs[f"vec{n}c{c}"] = lambda n=n, c=c: bench_vector(url, args.model, n, sec, metrics, c)
     jobs["physics"] = lambda: (bench_sim_tool(args.sim_tool, sec), None)
     jobs["mujoco"] = lambda: (bench_mujoco(sec), None)
     results: dict[str, list[tuple[Row, float | None]]] = {k: [] for k in jobs}
@@ -251,7 +262,7 @@ def run(url: str, args: argparse.Namespace) -> str:
     }
     rows = [best[k][0] for k in ("health", "spine", "p2p")]
     vec = {n: best[f"vec{n}"][0].steps_per_s for n in args.sizes}
-    rows += [best[f"vec{n}"][0] for n in args.sizes]
+    rows += [best[k][0] for k in best if k.startswith("vec")]
     ref_n = 64 if 64 in vec else max(vec)
     # The server's own rate: the best over the repeats of that row (each measured with its run).
     server_runs = [x for _, x in results[f"vec{ref_n}"] if x is not None]
@@ -277,11 +288,13 @@ def run(url: str, args: argparse.Namespace) -> str:
             + ("met" if ratio >= 20 else "NOT met")
         )
     if srv is not None:
-        frac = vec[ref_n] / srv
-        summary.append(
-            f"vector env N = {ref_n} / server in-process: {frac:.0%} (goal >= 70 %): "
-            + ("met" if frac >= 0.7 else "NOT met")
-        )
+        for key in [k for k in best if k == f"vec{ref_n}" or k.startswith(f"vec{ref_n}c")]:
+            frac = best[key][0].steps_per_s / srv
+            conns = key.removeprefix(f"vec{ref_n}").lstrip("c") or "1"
+            summary.append(
+                f"vector env N = {ref_n}, {conns} connection(s) / server in-process: {frac:.0%} (goal >= 90 %): "
+                + ("met" if frac >= 0.9 else "NOT met")
+            )
     else:
         summary.append("server in-process rate: the server reported no /batch/step latency in /metrics; row skipped")
     rt = single_p2p.us_per_call / 1000
@@ -310,12 +323,14 @@ def main() -> None:
     parser.add_argument("--binary", help="server binary for launch_server()")
     parser.add_argument("--model", default=SPINE, help="model of the vector-env rows")
     parser.add_argument("--sizes", default="1,16,64,256", help="vector env sizes")
+    parser.add_argument("--connections", default="1,2", help="connections per server for the vector env rows")
     parser.add_argument("--seconds", type=float, default=2.0, help="time per row and repeat")
     parser.add_argument("--repeats", type=int, default=3, help="measure each row this often, keep the best")
     parser.add_argument("--sim-tool", type=Path, help="sim-tool binary for the physics-only row")
     parser.add_argument("--markdown", type=Path, help="also write the table here as Markdown")
     args = parser.parse_args()
     args.sizes = [int(s) for s in args.sizes.split(",") if s]
+    args.connections = [int(c) for c in args.connections.split(",") if c]
     if args.url:
         text = run(args.url.rstrip("/"), args)
     else:

@@ -106,6 +106,10 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         token: Bearer token, if the servers require one.
         timeout: Socket timeout in seconds.
         render_mode: Must be ``None``.
+        connections_per_server: Split each server's block over this many connections (contiguous
+            sub-blocks, one batch request each). With 2, the server steps one half while the
+            client encodes or decodes the other, which hides part of the client's time; the
+            results are the same (every environment steps on its own).
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012 (gymnasium declares it so)
@@ -127,6 +131,7 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         token: str | None = None,
         timeout: float = 300.0,
         render_mode: str | None = None,
+        connections_per_server: int = 1,
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r} is not supported (the server does not render)")
@@ -138,6 +143,9 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         urls = [base_url or default_url()] if base_url is None or isinstance(base_url, str) else list(base_url)
         if not urls:
             raise ValueError("base_url: give at least one server URL")
+        if int(connections_per_server) < 1:
+            raise ValueError(f"connections_per_server must be at least 1, got {connections_per_server}")
+        urls = [u for u in urls for _ in range(int(connections_per_server))]
         self.model: str = model or self.default_model or ""
         self.config: dict[str, Any] = {}
         self._shards: list[_Shard] = []
@@ -200,7 +208,7 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
 
     @property
     def base_urls(self) -> list[str]:
-        """The servers, one per block of environments."""
+        """The servers, one per block of environments (a server once per connection to it)."""
         return [s.client.base_url for s in self._shards]
 
     @property

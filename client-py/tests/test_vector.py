@@ -118,6 +118,19 @@ def test_vector_over_several_servers_equals_one(server_url: str) -> None:
     venv.close()
 
 
+def test_several_connections_to_one_server_equal_one(server_url: str) -> None:
+    n, seed, steps = 5, 3, 9
+    actions = random_actions(5, (steps, n, 6))
+    ref = singles_reference(server_url, n, seed, actions, CFG)
+    venv = Point2PointVectorEnv(n, server_url, config=CFG, connections_per_server=2)
+    assert venv.base_urls == [server_url, server_url]
+    assert [e for _, e in venv.env_locations] == venv.env_ids
+    assert check_against_singles(venv, ref, seed, actions) > 0
+    venv.close()
+    with pytest.raises(ValueError, match="connections_per_server"):
+        Point2PointVectorEnv(n, server_url, connections_per_server=0)
+
+
 def test_creation_seed_is_seed_plus_i(server_url: str) -> None:
     venv = Point2PointVectorEnv(3, server_url, seed=40)
     obs, _ = venv.reset()  # no reset seed: each env goes on from its creation seed
