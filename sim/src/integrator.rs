@@ -78,17 +78,16 @@ pub fn check_excitation(values: &[f64], expected: usize) -> Result<usize, StepEr
 /// first-order update.
 pub fn advance_activation(model: &Model, params: &SimParams, data: &mut Data) {
     let md = &model.muscle_defaults;
+    // Every muscle shares the two time constants: the two decays once per step (the same `exp`
+    // of the same argument as `activation_decay`, so the same bits).
+    let h = params.timestep;
+    let rising = activation_decay(0.0, 1.0, h, md.activation_time, md.deactivation_time);
+    let falling = activation_decay(1.0, 0.0, h, md.activation_time, md.deactivation_time);
     for m in 0..model.num_muscles() {
         let e = data.excitation[m];
         debug_assert!((0.0..=1.0).contains(&e), "excitation {m} = {e}");
         let a0 = data.activation[m];
-        let c = activation_decay(
-            a0,
-            e,
-            params.timestep,
-            md.activation_time,
-            md.deactivation_time,
-        );
+        let c = if e > a0 { rising } else { falling };
         data.activation_prev[m] = a0;
         data.activation_decay[m] = c;
         data.activation[m] = e + (a0 - e) * c;
