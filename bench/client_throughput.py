@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import platform
 import re
@@ -42,6 +43,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -155,9 +157,15 @@ def bench_single(url: str, model: str, seconds: float, metrics: HttpClient) -> t
 
 
 def bench_vector(
-    url: str, model: str, n: int, seconds: float, metrics: HttpClient, connections: int = 1
+    url: str,
+    model: str,
+    n: int,
+    seconds: float,
+    metrics: HttpClient,
+    connections: int = 1,
+    config: dict[str, Any] | None = None,
 ) -> tuple[Row, float | None]:
-    venv = ArtiSynthVectorEnv(n, url, model, connections_per_server=connections)
+    venv = ArtiSynthVectorEnv(n, url, model, config=config, connections_per_server=connections)
     venv.reset(seed=0)
     acts = actions_for(np.random.default_rng(n), venv.action_space.shape)
 
@@ -244,10 +252,10 @@ def run(url: str, args: argparse.Namespace) -> str:
         "p2p": lambda: bench_single(url, P2P, sec, metrics),
     }
     for n in args.sizes:
-        jobs[f"vec{n}"] = lambda n=n: bench_vector(url, args.model, n, sec, metrics)
+        jobs[f"vec{n}"] = lambda n=n: bench_vector(url, args.model, n, sec, metrics, 1, args.config)
         for c in args.connections:
             if c > 1 and n >= 2 * c:
-                jobs[f"vec{n}c{c}"] = lambda n=n, c=c: bench_vector(url, args.model, n, sec, metrics, c)
+                jobs[f"vec{n}c{c}"] = lambda n=n, c=c: bench_vector(url, args.model, n, sec, metrics, c, args.config)
     jobs["physics"] = lambda: (bench_sim_tool(args.sim_tool, sec), None)
     jobs["mujoco"] = lambda: (bench_mujoco(sec), None)
     results: dict[str, list[tuple[Row, float | None]]] = {k: [] for k in jobs}
@@ -324,6 +332,12 @@ def main() -> None:
     parser.add_argument("--model", default=SPINE, help="model of the vector-env rows")
     parser.add_argument("--sizes", default="1,16,64,256", help="vector env sizes")
     parser.add_argument("--connections", default="1,2", help="connections per server for the vector env rows")
+    parser.add_argument(
+        "--config",
+        type=json.loads,
+        default=None,
+        help='task configuration of the vector env rows, JSON ({"max_steps": 100000}: no resets)',
+    )
     parser.add_argument("--seconds", type=float, default=2.0, help="time per row and repeat")
     parser.add_argument("--repeats", type=int, default=3, help="measure each row this often, keep the best")
     parser.add_argument("--sim-tool", type=Path, help="sim-tool binary for the physics-only row")

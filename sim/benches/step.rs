@@ -71,5 +71,30 @@ fn bench_fdat(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_step, bench_fdat);
+/// One environment reset with the server's defaults (a holdable target drawn: every draw is
+/// checked with a hold of the target posture, `sim::statics`), and the same with the original
+/// code's uniform draw, whose reset still reports whether the target can be held.
+fn bench_reset(c: &mut Criterion) {
+    use sim::env::{Env, EnvConfig, TargetSampling};
+    let model = sim::model::builtin::load("lumbar-spine").expect("model");
+    for (name, sampling) in [
+        ("lumbar_spine_env_reset_holdable", TargetSampling::Holdable),
+        ("lumbar_spine_env_reset_uniform", TargetSampling::Uniform),
+    ] {
+        let cfg = EnvConfig {
+            target_sampling: sampling,
+            ..EnvConfig::default()
+        };
+        let mut env = Env::new(model.clone(), cfg, Some(0)).expect("env");
+        let mut seed = 0;
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                seed += 1;
+                env.reset(Some(seed), None).expect("reset")
+            })
+        });
+    }
+}
+
+criterion_group!(benches, bench_step, bench_fdat, bench_reset);
 criterion_main!(benches);
