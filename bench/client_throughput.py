@@ -331,7 +331,7 @@ def main() -> None:
     parser.add_argument("--binary", help="server binary for launch_server()")
     parser.add_argument("--model", default=SPINE, help="model of the vector-env rows")
     parser.add_argument("--sizes", default="1,16,64,256", help="vector env sizes")
-    parser.add_argument("--connections", default="1,2", help="connections per server for the vector env rows")
+    parser.add_argument("--connections", default="1", help="connections per server for the vector env rows, e.g. 1,2")
     parser.add_argument(
         "--config",
         type=json.loads,

@@ -109,9 +109,8 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         connections_per_server: Split each server's block over this many connections (contiguous
             sub-blocks, one batch request each). With 2, the server steps one half while the
             client encodes or decodes the other, which hides part of the client's time; the
-            results are the same (every environment steps on its own). ``None`` (the default)
-            takes 2 when a server gets at least :attr:`SPLIT_AT` environments, else 1
-            (docs/benchmarks.md: 2 pays at 32 a request, not at 8).
+            results are the same (every environment steps on its own). On two cores it did not
+            pay reliably (docs/benchmarks.md), so the default is 1.
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012 (gymnasium declares it so)
@@ -120,8 +119,6 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
     }
     #: Model used when the constructor gets none.
     default_model: ClassVar[str | None] = None
-    #: Environments per server from which ``connections_per_server=None`` takes two connections.
-    SPLIT_AT: ClassVar[int] = 32
 
     def __init__(
         self,
@@ -135,7 +132,7 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         token: str | None = None,
         timeout: float = 300.0,
         render_mode: str | None = None,
-        connections_per_server: int | None = None,
+        connections_per_server: int = 1,
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r} is not supported (the server does not render)")
@@ -147,8 +144,6 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         urls = [base_url or default_url()] if base_url is None or isinstance(base_url, str) else list(base_url)
         if not urls:
             raise ValueError("base_url: give at least one server URL")
-        if connections_per_server is None:
-            connections_per_server = 2 if self.num_envs >= self.SPLIT_AT * len(urls) else 1
         if int(connections_per_server) < 1:
             raise ValueError(f"connections_per_server must be at least 1, got {connections_per_server}")
         urls = [u for u in urls for _ in range(int(connections_per_server))]

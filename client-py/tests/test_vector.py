@@ -129,12 +129,9 @@ def test_several_connections_to_one_server_equal_one(server_url: str) -> None:
     venv.close()
     with pytest.raises(ValueError, match="connections_per_server"):
         Point2PointVectorEnv(n, server_url, connections_per_server=0)
-    # The default: two connections from SPLIT_AT environments per server on, else one.
-    big = Point2PointVectorEnv(ArtiSynthVectorEnv.SPLIT_AT, server_url)
-    small = Point2PointVectorEnv(ArtiSynthVectorEnv.SPLIT_AT - 1, server_url)
-    assert (len(big.base_urls), len(small.base_urls)) == (2, 1)
-    big.close()
-    small.close()
+    default = Point2PointVectorEnv(64, server_url)
+    assert default.base_urls == [server_url]  # one connection a server unless asked
+    default.close()
 
 
 def test_creation_seed_is_seed_plus_i(server_url: str) -> None:

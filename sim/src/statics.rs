@@ -5,9 +5,9 @@
 //! the moment about its joint (the parent attachment point) of every force on the bodies above
 //! that spring, plus the spring's own moment, must vanish. That is three equations per spring,
 //! linear in the activations (muscle forces at zero speed are `a gain + passive`). [`hold`]
-//! solves the box QP `min ||m0 + G a||^2` over `0 <= a <= 1` with the exact solver of
-//! [`crate::qp`]; a residual above zero proves that no controller can keep the bodies in
-//! that posture, whatever it does.
+//! solves the box QP `min ||m0 + G a||^2` over `0 <= a <= 1` (with a whisper of effort that
+//! makes the optimum unique) with the exact low-rank solver of [`crate::qp`]; a residual above
+//! zero proves that no controller can keep the bodies in that posture, whatever it does.
 //!
 //! The translational spring deflections are taken as zero ([`place_on_springs`]); at the spine's
 //! stiffness (hundreds of N/mm) the real deflections are a fraction of a millimetre, which moves
@@ -294,16 +294,39 @@ fn solve_hold(
     // With `hold`'s whisper (1e-9) the regularization makes the Hessian definite without moving
     // a feasible optimum's residual above ~1e-7 N m.
     let eps = effort * (1.0 + g.norm_squared() / nm as f64);
-    let h = (g.transpose() * &g + DMatrix::identity(nm, nm) * eps) * 2.0;
-    let lin = g.transpose() * &m0 * 2.0;
-    let sol = solve_dense(
-        &h,
-        &lin,
-        &DVector::zeros(nm),
-        &DVector::from_element(nm, max_activation),
-        &QpOptions::default(),
-        None,
-    )?;
+    let (lo, hi) = (
+        DVector::zeros(nm),
+        DVector::from_element(nm, max_activation),
+    );
+    // `||m0 + G a||^2 + eps ||a||^2` divided by eps: `||a||^2 + ||m0 + G a||^2 / eps`, a Hessian
+    // `2 I + G^T (2 / eps) G`: the identity plus rank 3 x springs, which the low-rank solver
+    // handles in that many dual variables. An environment reset (one hold) fell from 1.8 to
+    // 0.3 ms with it, and the dense 210 x 210 Hessian, whose condition number is about 1 / eps,
+    // stopped short of this optimum (sim/tests/task_domain.rs). The dense solve stays as the
+    // fallback.
+    let low_rank = (eps > 0.0)
+        .then(|| {
+            solve_low_rank(
+                &DVector::from_element(nm, 2.0),
+                &g,
+                LowRankWeight::Scalar(2.0 / eps),
+                &(g.transpose() * &m0 * (2.0 / eps)),
+                &lo,
+                &hi,
+                &QpOptions::default(),
+                None,
+            )
+            .ok()
+        })
+        .flatten();
+    let sol = match low_rank {
+        Some(sol) => sol,
+        None => {
+            let h = (g.transpose() * &g + DMatrix::identity(nm, nm) * eps) * 2.0;
+            let lin = g.transpose() * &m0 * 2.0;
+            solve_dense(&h, &lin, &lo, &hi, &QpOptions::default(), None)?
+        }
+    };
     let r = &m0 + &g * &sol.x;
     let worst = (0..ns)
         .max_by(|a, b| r.rows(3 * a, 3).norm().total_cmp(&r.rows(3 * b, 3).norm()))

@@ -125,3 +125,60 @@ fn the_rewards_optimum_is_at_every_drawn_target() {
     }
     assert!(worst > 0.5, "literal optimum only {worst} deg away");
 }
+
+#[test]
+fn the_hold_is_at_least_as_good_as_the_dense_qp_over_the_whole_range() {
+    // `statics::hold_within` solves its QP with the low-rank solver. The same problem solved
+    // densely (`qp::solve_dense` on `2 (G^T G + eps I)`, condition number about 1 / eps) gives the
+    // same residual and verdict at every flexion from the original range's -30 to beyond v1's
+    // 52 degrees, and an objective that is never lower: the effort term is a whisper (eps about
+    // 1e-9), so the optimum is flat along G's null space and the dense solve stops short in it
+    // (its activations differ by up to about 0.25, its sum of squares is up to 15 % higher).
+    use nalgebra::{DMatrix, DVector};
+    let model = builtin::load("lumbar-spine").expect("model");
+    let mut task = SpineTask::new(&model).expect("spine");
+    let nm = model.num_muscles();
+    for k in 0..=24 {
+        let flexion_deg = -30.0 + 3.5 * k as f64;
+        task.set_target(
+            &model,
+            SpineTarget {
+                flexion_deg,
+                ..SpineTarget::default()
+            },
+        );
+        let data = task.target_posture(&model);
+        let hold = sim::statics::hold_within(&model, &data, 0.9).expect("QP");
+        let (m0, g) = sim::statics::moment_balance(&model, &data);
+        let eps = 1e-9 * (1.0 + g.norm_squared() / nm as f64);
+        let h = (g.transpose() * &g + DMatrix::identity(nm, nm) * eps) * 2.0;
+        let dense = sim::qp::solve_dense(
+            &h,
+            &(g.transpose() * &m0 * 2.0),
+            &DVector::zeros(nm),
+            &DVector::from_element(nm, 0.9),
+            &sim::qp::QpOptions::default(),
+            None,
+        )
+        .expect("dense QP");
+        let residual = (&m0 + &g * &dense.x).norm();
+        assert!(
+            (hold.residual_norm - residual).abs() < 1e-6,
+            "{flexion_deg} deg: residual {} against {residual}",
+            hold.residual_norm
+        );
+        assert_eq!(
+            hold.holdable(sim::statics::HOLD_TOLERANCE),
+            residual <= sim::statics::HOLD_TOLERANCE,
+            "{flexion_deg} deg"
+        );
+        let sumsq = hold.activation.iter().map(|a| a * a).sum::<f64>();
+        let objective = |r: f64, s: f64| r * r + eps * s;
+        assert!(
+            objective(hold.residual_norm, sumsq)
+                <= objective(residual, dense.x.norm_squared()) * (1.0 + 1e-9) + 1e-15,
+            "{flexion_deg} deg"
+        );
+        assert!(hold.activation.iter().all(|a| (0.0..=0.9).contains(a)));
+    }
+}
