@@ -669,16 +669,18 @@ pub fn tendon_parts(p: &MuscleParams, l_mt: f64, v_mt: f64) -> TendonParts {
     }
     let h = p.fiber_height;
     let lf = (h * h + along * along).sqrt();
-    let cos_a = along / lf;
-    let dcos = h * h / (lf * lf * lf);
-    let lopt = p.optimal_fiber_length;
-    let ln = lf / lopt;
-    let vscale = 1.0 / (p.vmax * lopt);
+    // Three divisions instead of five (the step's muscles spend a fifth of its time here).
+    let inv_lf = 1.0 / lf;
+    let cos_a = along * inv_lf;
+    let dcos = h * h * (inv_lf * inv_lf * inv_lf);
+    let inv_lopt = 1.0 / p.optimal_fiber_length;
+    let ln = lf * inv_lopt;
+    let vscale = 1.0 / (p.vmax * p.optimal_fiber_length);
     let vn = v_mt * cos_a * vscale;
     let t = tables();
     let ((fl, dfl), (fv, dfv), (fpe, dfpe)) =
         (t.active.eval(ln), t.velocity.eval(vn), t.passive.eval(ln));
-    let dln = cos_a / lopt;
+    let dln = cos_a * inv_lopt;
     let dvn_dl = v_mt * vscale * dcos;
     let dvn_dv = cos_a * vscale;
     let fm = p.max_force;
