@@ -19,7 +19,7 @@ use crate::kinematics::Pose;
 use crate::model::file::TendonModel;
 use crate::model::{BodyId, Model, SpringId};
 use crate::passive::{add_gravity, add_loads, add_spring_elastic};
-use crate::qp::{solve_dense, solve_low_rank, LowRankWeight, QpError, QpOptions};
+use crate::qp::{solve_dense, solve_low_rank, LowRankWeight, QpError, QpOptions, QpSolution};
 use crate::Data;
 
 /// The best static balance of a posture.
@@ -294,39 +294,7 @@ fn solve_hold(
     // With `hold`'s whisper (1e-9) the regularization makes the Hessian definite without moving
     // a feasible optimum's residual above ~1e-7 N m.
     let eps = effort * (1.0 + g.norm_squared() / nm as f64);
-    let (lo, hi) = (
-        DVector::zeros(nm),
-        DVector::from_element(nm, max_activation),
-    );
-    // `||m0 + G a||^2 + eps ||a||^2` divided by eps: `||a||^2 + ||m0 + G a||^2 / eps`, a Hessian
-    // `2 I + G^T (2 / eps) G`: the identity plus rank 3 x springs, which the low-rank solver
-    // handles in that many dual variables. An environment reset (one hold) fell from 1.8 to
-    // 0.3 ms with it, and the dense 210 x 210 Hessian, whose condition number is about 1 / eps,
-    // stopped short of this optimum (sim/tests/task_domain.rs). The dense solve stays as the
-    // fallback.
-    let low_rank = (eps > 0.0)
-        .then(|| {
-            solve_low_rank(
-                &DVector::from_element(nm, 2.0),
-                &g,
-                LowRankWeight::Scalar(2.0 / eps),
-                &(g.transpose() * &m0 * (2.0 / eps)),
-                &lo,
-                &hi,
-                &QpOptions::default(),
-                None,
-            )
-            .ok()
-        })
-        .flatten();
-    let sol = match low_rank {
-        Some(sol) => sol,
-        None => {
-            let h = (g.transpose() * &g + DMatrix::identity(nm, nm) * eps) * 2.0;
-            let lin = g.transpose() * &m0 * 2.0;
-            solve_dense(&h, &lin, &lo, &hi, &QpOptions::default(), None)?
-        }
-    };
+    let sol = solve_balance_qp(&m0, &g, eps, max_activation)?;
     let r = &m0 + &g * &sol.x;
     let worst = (0..ns)
         .max_by(|a, b| r.rows(3 * a, 3).norm().total_cmp(&r.rows(3 * b, 3).norm()))
@@ -341,6 +309,43 @@ fn solve_hold(
     })
 }
 
+/// The activations in `[0, max_activation]` that minimize `||m0 + G a||^2 + eps ||a||^2`.
+/// Divided by eps the objective is `||a||^2 + ||m0 + G a||^2 / eps`, a Hessian
+/// `2 I + G^T (2 / eps) G`: the identity plus rank 3 x springs, which the low-rank solver handles
+/// in that many dual variables. An environment reset (one hold) fell from 1.8 to 0.3 ms with it,
+/// and the dense 210 x 210 Hessian, whose condition number is about 1 / eps, stopped short of
+/// this optimum (sim/tests/task_domain.rs). The dense solve stays as the fallback.
+fn solve_balance_qp(
+    m0: &DVector<f64>,
+    g: &DMatrix<f64>,
+    eps: f64,
+    max_activation: f64,
+) -> Result<QpSolution, QpError> {
+    let nm = g.ncols();
+    let (lo, hi) = (
+        DVector::zeros(nm),
+        DVector::from_element(nm, max_activation),
+    );
+    let opts = QpOptions::default();
+    if eps > 0.0 {
+        let low_rank = solve_low_rank(
+            &DVector::from_element(nm, 2.0),
+            g,
+            LowRankWeight::Scalar(2.0 / eps),
+            &(g.transpose() * m0 * (2.0 / eps)),
+            &lo,
+            &hi,
+            &opts,
+            None,
+        );
+        if let Ok(sol) = low_rank {
+            return Ok(sol);
+        }
+    }
+    let h = (g.transpose() * g + DMatrix::identity(nm, nm) * eps) * 2.0;
+    solve_dense(&h, &(g.transpose() * m0 * 2.0), &lo, &hi, &opts, None)
+}
+
 /// The least-effort hold of the posture of `data`: the activations in [0, 1] that minimize
 /// `||m0 + G a||^2 / sigma^2 + ||a||^2`, i.e. the smallest activations that balance the moments to
 /// within about `sigma` N m (the balance is a penalty, so `sigma` small: 1e-4). Returns the
@@ -351,18 +356,8 @@ pub fn least_effort_hold(
     sigma: f64,
 ) -> Result<(Vec<f64>, f64), QpError> {
     let (m0, g) = moment_balance(model, data);
-    let nm = model.num_muscles();
-    let p = 1.0 / (sigma * sigma);
-    let h = (g.transpose() * &g * p + DMatrix::identity(nm, nm)) * 2.0;
-    let lin = g.transpose() * &m0 * (2.0 * p);
-    let sol = solve_dense(
-        &h,
-        &lin,
-        &DVector::zeros(nm),
-        &DVector::from_element(nm, 1.0),
-        &QpOptions::default(),
-        None,
-    )?;
+    // `||m0 + G a||^2 / sigma^2 + ||a||^2` is `hold`'s objective with eps = sigma^2, over eps.
+    let sol = solve_balance_qp(&m0, &g, sigma * sigma, 1.0)?;
     let r = (&m0 + &g * &sol.x).norm();
     Ok((sol.x.as_slice().to_vec(), r))
 }

@@ -182,3 +182,30 @@ fn the_hold_is_at_least_as_good_as_the_dense_qp_over_the_whole_range() {
         assert!(hold.activation.iter().all(|a| (0.0..=0.9).contains(a)));
     }
 }
+
+#[test]
+fn the_least_effort_hold_balances_a_holdable_posture_at_its_optimum() {
+    // The same QP routine as `hold`, with eps = sigma^2: at a holdable flexion the residual is
+    // about sigma, and its objective `||r||^2 / sigma^2 + ||a||^2` is no higher at its optimum
+    // than at `hold`'s activations.
+    let model = builtin::load("lumbar-spine").expect("model");
+    let mut task = SpineTask::new(&model).expect("spine");
+    task.set_target(
+        &model,
+        SpineTarget {
+            flexion_deg: 20.0,
+            ..SpineTarget::default()
+        },
+    );
+    let data = task.target_posture(&model);
+    let (a, residual) = sim::statics::least_effort_hold(&model, &data, 1e-4).expect("QP");
+    assert!(residual < 1e-3, "{residual}");
+    assert!(a.iter().all(|x| (0.0..=1.0).contains(x)));
+    let hold = sim::statics::hold(&model, &data).expect("QP");
+    let objective = |r: f64, v: &[f64]| r * r / 1e-8 + v.iter().map(|x| x * x).sum::<f64>();
+    let at_hold = objective(hold.residual_norm, &hold.activation);
+    assert!(
+        objective(residual, &a) <= at_hold * (1.0 + 1e-9),
+        "{at_hold}"
+    );
+}

@@ -303,7 +303,6 @@ fn reach_table(model: &sim::Model, r: &Reach) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-/// Stdin as JSON of type `T`, or the reason it is not.
 /// The JSON on stdin as a `T`; on failure the error is printed (`sim-tool: ...`) and `None`
 /// returned.
 fn read_stdin<T: serde::de::DeserializeOwned>() -> Option<T> {
