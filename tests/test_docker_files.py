@@ -117,7 +117,7 @@ def test_dockerfile_commands_match_the_project() -> None:
     pip = [a for i, a in instructions(text) if i == "RUN" and "pip install" in a]
     assert pip, "the trainer stage installs client-py"
     assert any("client-py[train" in a and "-c client-py/constraints.txt" in a for a in pip), pip
-    assert re.search(r'pip install -q -e "client-py\[train[^"]*\]" -c client-py/constraints.txt', test_all)
+    assert re.search(r'pip_install "\$VPY" -e "client-py\[train[^"]*\]" -c client-py/constraints.txt', test_all)
     # The server reads the token and the bind address from the same variables the docs name.
     server_src = (ROOT / "server" / "src" / "config.rs").read_text()
     assert 'env = "ARTISYNTH_TOKEN"' in server_src
