@@ -752,7 +752,8 @@ components:
       description: |
         For each fascicle (muscle, in the model's order), the index of the action element that
         drives it: `[0, 1, ..., n-1]` in `muscles` mode, the fascicle's `GROUP_side` element in
-        `groups` mode. The excitations applied are `clip(action)[action_of]`.
+        `groups` mode, its `GROUP_LOWEST-HIGHEST` element in `spans` mode. The excitations applied
+        are `clip(action)[action_of]`.
     EnvConfig:
       type: object
       additionalProperties: false
@@ -785,14 +786,15 @@ components:
         hold_max_activation: { type: number, exclusiveMinimum: 0, maximum: 1, default: 0.9 }
         target_half_extent_m: { type: number, minimum: 0, maximum: 0.3, default: 0.1 }
         observation: { enum: [paper, full], default: paper }
-        action: { enum: [muscles, groups], default: muscles }
+        action: { enum: [muscles, groups, spans], default: muscles, description: "muscles: one excitation per fascicle; groups: per muscle group and side; spans: per muscle group and the bodies its fascicles span (lowest-highest), both sides together." }
         strength: { enum: [paper, myotorso], default: paper, description: "paper: per group, Christophy et al. 2012 x 100/46.6 (18,255 N); myotorso: the model file's (9,427 N)." }
         force_scale: { type: number, exclusiveMinimum: 0, maximum: 10, default: 1.0, description: "Multiplier on the chosen strength." }
         fdat:
           type: object
           additionalProperties: false
           properties:
-            tau: { type: number, exclusiveMinimum: 0, maximum: 10, default: 0.05 }
+            tau: { type: number, exclusiveMinimum: 0, maximum: 10, default: 0.03, description: "Time constant, s: v* = error to the reference / tau + the reference's velocity." }
+            approach_time: { type: number, minimum: 0, maximum: 10, default: 0.4, description: "Length of FDAT's minimum-jerk approach from the pose where it starts (the first FDAT step after a reset or a state change) to the target, s; 0 tracks the target from the first step." }
             w_u: { type: [number, "null"], minimum: 0, maximum: 1000000 }
             w_d: { type: [number, "null"], minimum: 0, maximum: 1000000 }
             w_r: { type: [number, "null"], minimum: 0, maximum: 1000000 }
@@ -1020,7 +1022,7 @@ components:
         groups: { type: array, items: { type: string } }
         num_actions:
           type: object
-          description: Action-space size per action mode (`groups` only where the model has groups).
+          description: Action-space size per action mode (`groups` and `spans` only where the model has groups).
           additionalProperties: { type: integer }
     ModelDetail:
       type: object

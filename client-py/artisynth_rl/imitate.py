@@ -346,8 +346,8 @@ Train a policy on the lumbar spine by imitating FDAT (DAgger): at every step the
 controller (POST /envs/{id}/track) labels the state with its excitations, the policy is fitted
 to all labels so far, and from the second iteration on the policy drives the envs more and more
 (the expert drives a step with probability BETA_DECAY ** iteration). The policy acts on the 210
-muscles; FDAT runs with the project's recommended settings (tau 0.05 s, the reward's w_d 1e-3 and
-w_r 1e-2) at --force-scale. Without --server-url a local server is started.
+muscles; FDAT runs with the project's recommended settings (tau 0.03 s, a 0.4 s approach, the
+reward's w_d 1e-3 and w_r 1e-2) at --force-scale. Without --server-url a local server is started.
 
 The run directory gets progress.csv (one row per iteration, with the held-out distances) and
 policy.pt, a policy file that `artisynth-rl evaluate` reads and `artisynth-rl train

@@ -343,7 +343,7 @@ class Policy:
 
     @property
     def action_mode(self) -> str:
-        """``muscles`` or ``groups``."""
+        """``muscles``, ``groups`` or ``spans``."""
         return str(self.data["env"]["action"])
 
     @property

@@ -137,8 +137,9 @@ class Args:
     """observation mode: paper (orientations and targets) or full (adds velocities, positions
     and activations: the paper's future work)"""
     action: str = "muscles"
-    """action mode: muscles (one excitation per fascicle) or groups (one per muscle group and
-    side: coupled actions, the paper's future work)"""
+    """action mode: muscles (one excitation per fascicle), groups (one per muscle group and
+    side: coupled actions, the paper's future work) or spans (one per muscle group and the
+    vertebrae its fascicles span, both sides together)"""
     env_config: str = ""
     """more environment configuration as JSON, merged last (e.g. '{"success_threshold_m": 0.03}')"""
     symmetric_actions: bool = False
@@ -300,8 +301,8 @@ def resolve_args(given: Mapping[str, Any]) -> Args:
         raise ValueError(f"unknown algo {args.algo!r}; choose ppo or sb3")
     if args.observation not in ("paper", "full"):
         raise ValueError(f"observation must be paper or full, got {args.observation!r}")
-    if args.action not in ("muscles", "groups"):
-        raise ValueError(f"action must be muscles or groups, got {args.action!r}")
+    if args.action not in ("muscles", "groups", "spans"):
+        raise ValueError(f"action must be muscles, groups or spans, got {args.action!r}")
     if args.init_policy and args.algo != "ppo":
         raise ValueError("--init-policy works with --algo ppo only")
     if args.init_policy and not args.norm_obs:

@@ -109,7 +109,7 @@ def train_arguments(parser: argparse.ArgumentParser) -> None:
             choices = {
                 "algo": ["ppo", "sb3"],
                 "observation": ["paper", "full"],
-                "action": ["muscles", "groups"],
+                "action": ["muscles", "groups", "spans"],
                 "preset": ["auto", *PRESETS],
             }[f.name]
             group.add_argument(*flags, choices=choices, **kwargs)

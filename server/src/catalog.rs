@@ -199,6 +199,13 @@ impl Catalog {
             if let Ok(g) = Env::new(model.clone(), groups_cfg, None) {
                 num_actions.insert("groups", g.action_space().len());
             }
+            let spans_cfg = EnvConfig {
+                action: ActionMode::Spans,
+                ..EnvConfig::default()
+            };
+            if let Ok(g) = Env::new(model.clone(), spans_cfg, None) {
+                num_actions.insert("spans", g.action_space().len());
+            }
             let m = &model.muscles;
             let groups: Vec<GroupInfo> = model
                 .groups

@@ -8,7 +8,7 @@ fn main() {
         terminate_on_success: false,
         ..EnvConfig::default()
     };
-    cfg.fdat.tau = arg(2).unwrap_or(0.05);
+    cfg.fdat.tau = arg(2).unwrap_or(cfg.fdat.tau);
     cfg.fdat.w_r = arg(3);
     cfg.fdat.w_d = arg(4);
     cfg.force_scale = arg(5).unwrap_or(1.0);

@@ -195,6 +195,105 @@ fn group_actions_spread_to_every_fascicle_of_the_group_and_side() {
 }
 
 #[test]
+fn span_actions_tie_the_fascicles_of_a_group_that_cross_the_same_joints() {
+    let env = spine_env(EnvConfig {
+        action: ActionMode::Spans,
+        ..EnvConfig::default()
+    });
+    let model = env.model().clone();
+    let names = env.action_names().to_vec();
+    assert_eq!(names.len(), 44);
+    let span = |m: usize| {
+        let bodies: Vec<usize> = model
+            .muscles
+            .path_of(m)
+            .iter()
+            .filter_map(|e| match e {
+                sim::model::PathElement::Point { body, .. } => Some(body.0),
+                sim::model::PathElement::Wrap { .. } => None,
+            })
+            .collect();
+        (
+            model.muscles.group[m],
+            *bodies.iter().min().expect("points"),
+            *bodies.iter().max().expect("points"),
+        )
+    };
+    let of = env.action_of();
+    for a in 0..model.num_muscles() {
+        for b in 0..model.num_muscles() {
+            assert_eq!(
+                of[a] == of[b],
+                span(a) == span(b),
+                "{} and {}",
+                model.muscles.name[a],
+                model.muscles.name[b]
+            );
+        }
+    }
+    // Both sides of a multifidus fascicle from L1 share one action.
+    let l = model
+        .muscles
+        .name
+        .iter()
+        .position(|n| n == "MF_m1s_l")
+        .expect("MF_m1s_l");
+    let r = model
+        .muscles
+        .name
+        .iter()
+        .position(|n| n == "MF_m1s_r")
+        .expect("MF_m1s_r");
+    assert_eq!(of[l], of[r]);
+    assert!(names[of[l]].starts_with("MF_"), "{}", names[of[l]]);
+}
+
+#[test]
+fn spans_can_hold_a_sagittal_target_that_groups_cannot() {
+    // docs/model.md, "Action modes": the least moment residual of a target posture at rest when
+    // the fascicles are tied as the mode ties them (box QP over the mode's actions).
+    use nalgebra::{DMatrix, DVector};
+    let residual = |action: ActionMode| {
+        let env = spine_env(EnvConfig {
+            action,
+            ..EnvConfig::default()
+        });
+        let model = env.model().clone();
+        let mut task = sim::env::spine::SpineTask::new(&model).expect("spine");
+        task.set_target(
+            &model,
+            SpineTarget {
+                flexion_deg: 20.0,
+                lateral_bending_deg: 0.0,
+                axial_rotation_deg: 0.0,
+            },
+        );
+        let (m0, g) = sim::statics::moment_balance(&model, &task.target_posture(&model));
+        let k = env.action_space().len();
+        let mut spread = DMatrix::zeros(model.num_muscles(), k);
+        for (m, a) in env.action_of().iter().enumerate() {
+            spread[(m, *a)] = 1.0;
+        }
+        let gt = &g * &spread;
+        let h = (gt.transpose() * &gt + DMatrix::identity(k, k) * 1e-9) * 2.0;
+        let sol = sim::qp::solve_dense(
+            &h,
+            &(gt.transpose() * &m0 * 2.0),
+            &DVector::zeros(k),
+            &DVector::from_element(k, 1.0),
+            &sim::qp::QpOptions::default(),
+            None,
+        )
+        .expect("box QP");
+        (&m0 + &gt * &sol.x).norm()
+    };
+    let (groups, spans) = (residual(ActionMode::Groups), residual(ActionMode::Spans));
+    println!("20 degrees of flexion: residual {groups:.3} N m with groups, {spans:.2e} with spans");
+    assert!(groups > 1.0, "{groups}");
+    assert!(spans < sim::statics::HOLD_TOLERANCE, "{spans}");
+}
+
+#[test]
 fn bad_actions_are_rejected_without_changing_the_state() {
     let mut env = spine_env(EnvConfig::default());
     let before = env.snapshot().time;

@@ -25,8 +25,8 @@ Evaluate a trained policy against FDAT as the paper's Table 1 does: --trials see
 target-reaching trials of --steps samples (terminate_on_success off), the same targets for every
 controller, the policy acting deterministically (its mean).
 
---fdat adds FDAT as the project recommends it (the task's strength, force scale 1, tau 0.05, the
-reward's w_d 1e-3 and w_r 1e-2; change them with --force-scale and --fdat-*);
+--fdat adds FDAT as the project recommends it (the task's strength, force scale 1, tau 0.03, a
+0.4 s approach, the reward's w_d 1e-3 and w_r 1e-2; change them with --force-scale and --fdat-*);
 --fdat-default adds FDAT with the server's defaults (the reward weights, force scale 1); --zero
 adds zero excitation (the passive spine) as a reference. Give --policy several times for one row
 per policy. Each policy runs with the configuration it was trained with (max_steps and
@@ -97,6 +97,12 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="FDAT's force_scale, a multiplier on the task's strength (default: 1)",
     )
     p.add_argument("--fdat-tau", type=float, default=rec["tau"], help=f"FDAT's tau, s (default: {rec['tau']})")
+    p.add_argument(
+        "--fdat-approach-time",
+        type=float,
+        default=rec["approach_time"],
+        help=f"FDAT's minimum-jerk approach to the target, s; 0: none (default: {rec['approach_time']})",
+    )
     p.add_argument(
         "--fdat-w-u", type=float, default=rec["w_u"], help="FDAT's tracking weight (default: the reward's w_u)"
     )
@@ -177,9 +183,17 @@ def _controllers(ns: argparse.Namespace, steps: int) -> list[Controller]:
     fdat_task = {k: v for k, v in base.items() if k not in ("force_scale", "fdat", "action", "observation")}
     fdat_task.update(task)
     if ns.fdat:
-        fd = {"tau": ns.fdat_tau, "w_u": ns.fdat_w_u, "w_d": ns.fdat_w_d, "w_r": ns.fdat_w_r}
+        fd = {
+            "tau": ns.fdat_tau,
+            "approach_time": ns.fdat_approach_time,
+            "w_u": ns.fdat_w_u,
+            "w_d": ns.fdat_w_d,
+            "w_r": ns.fdat_w_r,
+        }
         cfg = {**fdat_task, "force_scale": ns.force_scale, "fdat": fd}
-        parts = [f"tau {ns.fdat_tau:g}"] + [f"{k} {v:g}" for k, v in fd.items() if k != "tau" and v is not None]
+        parts = [f"tau {ns.fdat_tau:g}", f"approach {ns.fdat_approach_time:g} s"] + [
+            f"{k} {v:g}" for k, v in fd.items() if k not in ("tau", "approach_time") and v is not None
+        ]
         label = f"FDAT (force scale {ns.force_scale:.3g}, {', '.join(parts)})"
         out.append(Controller("fdat", label, "fdat", cfg, model, source="server FDAT"))
     if ns.fdat_default:

@@ -62,12 +62,12 @@ __all__ = [
 Float = NDArray[np.float64]
 
 #: FDAT as the project recommends it for tracking: task v1's (the task's strength, force scale 1,
-#: the default tau and the reward's own weights at the degree scale; sim/tests/fdat_tracking.rs).
+#: the default tau and approach time and the reward's own weights at the degree scale; sim/tests/fdat_tracking.rs).
 #: The one set of FDAT settings of the package: ``evaluate
 #: --fdat`` runs it and ``imitate`` learns from it (``imitate.FDAT_EXPERT`` is its ``fdat`` part).
 FDAT_RECOMMENDED: dict[str, Any] = {
     "force_scale": 1.0,
-    "fdat": {"tau": 0.05, "w_u": None, "w_d": 1e-3, "w_r": 1e-2},
+    "fdat": {"tau": 0.03, "approach_time": 0.4, "w_u": None, "w_d": 1e-3, "w_r": 1e-2},
 }
 #: FDAT with the server's defaults: the reward's weights and the task's strength.
 FDAT_DEFAULT: dict[str, Any] = {"force_scale": 1.0}

@@ -144,14 +144,23 @@ pub enum ActionMode {
     Muscles,
     /// One excitation per muscle group and side, spread to its fascicles.
     Groups,
+    /// One excitation per muscle group and span (the lowest and highest bodies its fascicles'
+    /// path points attach to, in the model's body order), left and right together: the fascicles
+    /// of a group that cross the same joints share an excitation. Fine enough to hold sagittal
+    /// postures (docs/model.md, "Action modes"), which `groups` is not.
+    Spans,
 }
 
 /// FDAT controller settings (`config.fdat`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FdatConfig {
-    /// Time constant of the target velocity, s: v* = pose error / tau. Default 0.05 (5 steps).
+    /// Time constant of the target velocity, s: v* = error to the reference / tau + the
+    /// reference's own velocity. Default 0.03 (3 steps).
     pub tau: f64,
+    /// Length of FDAT's minimum-jerk approach from the pose where it starts to the target, s
+    /// (docs/model.md, FDAT). Default 0.4; 0 tracks the target itself from the first step.
+    pub approach_time: f64,
     /// Tracking weight (defaults to the reward's w_u).
     pub w_u: Option<f64>,
     /// Excitation-change weight (defaults to the reward's w_d).
@@ -163,7 +172,8 @@ pub struct FdatConfig {
 impl Default for FdatConfig {
     fn default() -> Self {
         Self {
-            tau: 0.05,
+            tau: 0.03,
+            approach_time: 0.4,
             w_u: None,
             w_d: None,
             w_r: None,
@@ -206,7 +216,7 @@ pub struct EnvConfig {
     pub target_half_extent_m: f64,
     /// Observation mode.
     pub observation: ObservationMode,
-    /// Action mode (`groups` only for models with muscle groups and sides).
+    /// Action mode (`groups` and `spans` only for models with muscle groups).
     pub action: ActionMode,
     /// Which maximum isometric forces the muscles get: `paper` (default; the paper's, per group,
     /// docs/model.md) or `myotorso` (the model file's own).
@@ -361,6 +371,11 @@ impl EnvConfig {
             self.fdat.tau.is_finite() && self.fdat.tau > 0.0 && self.fdat.tau <= 10.0,
             "fdat.tau",
             "must be in (0, 10] s",
+        )?;
+        check(
+            self.fdat.approach_time.is_finite() && (0.0..=10.0).contains(&self.fdat.approach_time),
+            "fdat.approach_time",
+            "must be in [0, 10] s",
         )?;
         for (name, w) in [
             ("fdat.w_u", self.fdat.w_u),

@@ -369,6 +369,16 @@ impl Env {
                 }
                 (of, names)
             }
+            ActionMode::Spans => {
+                let (of, names) = span_actions(&model);
+                if names.len() == nm {
+                    return Err(ConfigError::new(
+                        "config.action",
+                        "`spans` needs a model whose groups hold several fascicles with the same span",
+                    ));
+                }
+                (of, names)
+            }
         };
         let action_space = BoxSpace::uniform(action_names.len(), 0.0, 1.0);
         let params = SimParams::with_timestep(model.timestep);
@@ -722,6 +732,8 @@ impl Env {
         }
         self.data.divergence = None;
         crate::forward(&model, &mut self.data);
+        // FDAT starts a new approach from the pose just set.
+        self.tracker.reset();
         self.observe();
         Ok(())
     }
@@ -729,7 +741,7 @@ impl Env {
     /// FDAT settings: the reward's weights (or the config's `fdat` overrides) turned into the
     /// QP's coefficients by the tracking scale. With `degrees` FDAT minimizes the reward's own
     /// per-step cost with the pose predicted `tau` ahead at the next step's velocities,
-    /// `w_u k^2 |e - tau v|^2 / (2 Delta_t) + w_d ||a - a0||^2 / 2 + w_r ||a||^2 / 2` (k = 180 / pi
+    /// `w_u k^2 |e - tau (v - v_ref)|^2 / (2 Delta_t) + w_d ||a - a0||^2 / 2 + w_r ||a||^2 / 2` (k = 180 / pi
     /// degrees per radian), which is
     /// `c_u = w_u k^2 tau^2 / (2 Delta_t)`, `c_d = w_d / 2`, `c_r = w_r / 2`. With `literal` it is
     /// ArtiSynth's QP: `c_u = w_u`, `c_d = w_d / h`, `c_r = w_r` (point2point's at either scale).
@@ -748,6 +760,7 @@ impl Env {
         if literal {
             crate::fdat::FdatSettings {
                 tau: f.tau,
+                approach_time: f.approach_time,
                 tracking: w_u,
                 change: w_d / self.params.timestep,
                 effort: w_r,
@@ -756,6 +769,7 @@ impl Env {
             let k = 180.0 / std::f64::consts::PI;
             crate::fdat::FdatSettings {
                 tau: f.tau,
+                approach_time: f.approach_time,
                 tracking: w_u * k * k * f.tau * f.tau / (2.0 * cfg.delta_t),
                 change: w_d / 2.0,
                 effort: w_r / 2.0,
@@ -769,7 +783,12 @@ impl Env {
             return Err(crate::fdat::FdatError::Singular);
         }
         let settings = self.fdat_settings();
-        let (rows, vstar) = self.task.fdat_rows(&self.model, &self.data, settings.tau);
+        let approach = self
+            .tracker
+            .approach(&self.data, &settings, self.params.timestep);
+        let (rows, vstar) =
+            self.task
+                .fdat_rows(&self.model, &self.data, settings.tau, approach.as_ref());
         self.tracker.track(
             &self.model,
             &self.params,
@@ -800,6 +819,34 @@ impl Env {
     pub fn parts_mut(&mut self) -> (&Arc<Model>, &SimParams, &mut Data) {
         (&self.model, &self.params, &mut self.data)
     }
+}
+
+/// The `spans` action mode: for each fascicle, its action index, and the action names
+/// (`GROUP_LOWEST-HIGHEST`, body names), in the order of first appearance.
+fn span_actions(model: &Model) -> (Vec<usize>, Vec<String>) {
+    let mut keys: Vec<(usize, usize, usize)> = Vec::new();
+    let mut of = Vec::with_capacity(model.num_muscles());
+    for m in 0..model.num_muscles() {
+        let bodies = model.muscles.path_of(m).iter().filter_map(|e| match e {
+            crate::model::PathElement::Point { body, .. } => Some(body.0),
+            crate::model::PathElement::Wrap { .. } => None,
+        });
+        let (lo, hi) = bodies.fold((usize::MAX, 0), |(lo, hi), b| (lo.min(b), hi.max(b)));
+        let key = (model.muscles.group[m], lo, hi);
+        let idx = keys.iter().position(|k| *k == key).unwrap_or_else(|| {
+            keys.push(key);
+            keys.len() - 1
+        });
+        of.push(idx);
+    }
+    let names = keys
+        .iter()
+        .map(|(g, lo, hi)| {
+            let body = |b: usize| model.bodies.name.get(b).map_or("?", String::as_str);
+            format!("{}_{}-{}", model.groups[*g].name, body(*lo), body(*hi))
+        })
+        .collect();
+    (of, names)
 }
 
 /// Check an action or excitation vector ([`crate::integrator::check_excitation`]); returns how

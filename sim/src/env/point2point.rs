@@ -178,8 +178,21 @@ impl Task for PointTask {
         cfg.success_threshold_m
     }
 
-    fn fdat_rows(&self, model: &Model, data: &Data, tau: f64) -> (Vec<usize>, Vec<f64>) {
-        crate::fdat::controller::position_target(model, data, self.body, &self.target, tau)
+    fn fdat_rows(
+        &self,
+        model: &Model,
+        data: &Data,
+        tau: f64,
+        approach: Option<&crate::fdat::approach::Approach>,
+    ) -> (Vec<usize>, Vec<f64>) {
+        crate::fdat::controller::position_target(
+            model,
+            data,
+            self.body,
+            &self.target,
+            tau,
+            approach,
+        )
     }
 
     fn hold(

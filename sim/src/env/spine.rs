@@ -293,11 +293,17 @@ impl Task for SpineTask {
         cfg.success_threshold_deg
     }
 
-    fn fdat_rows(&self, model: &Model, data: &Data, tau: f64) -> (Vec<usize>, Vec<f64>) {
+    fn fdat_rows(
+        &self,
+        model: &Model,
+        data: &Data,
+        tau: f64,
+        approach: Option<&crate::fdat::approach::Approach>,
+    ) -> (Vec<usize>, Vec<f64>) {
         let targets: Vec<_> = (0..5)
             .map(|i| (self.bodies[i], self.target_orientation[i]))
             .collect();
-        crate::fdat::controller::orientation_targets(model, data, &targets, tau)
+        crate::fdat::controller::orientation_targets(model, data, &targets, tau, approach)
     }
 
     fn hold(

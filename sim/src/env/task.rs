@@ -102,8 +102,15 @@ pub trait Task: std::fmt::Debug + Send + Sync {
     fn success_threshold(&self, cfg: &EnvConfig) -> f64;
 
     /// FDAT's tracked generalized-velocity rows and their target velocities, which close the
-    /// pose error in `tau` seconds.
-    fn fdat_rows(&self, model: &Model, data: &Data, tau: f64) -> (Vec<usize>, Vec<f64>);
+    /// error to the reference (`approach` while it is under way, the target after) in `tau`
+    /// seconds.
+    fn fdat_rows(
+        &self,
+        model: &Model,
+        data: &Data,
+        tau: f64,
+        approach: Option<&crate::fdat::approach::Approach>,
+    ) -> (Vec<usize>, Vec<f64>);
 
     /// Whether the muscles of `model` can hold the current target at rest (`crate::statics`);
     /// `None` where the target is not a posture (point2point).

@@ -17,13 +17,16 @@
 //! the activation one step further back instead leaves alternating excitations unpenalized, and
 //! they appear: a period-2 chatter that outlives the approach.)
 //!
-//! with `v*` the tracked bodies' angular velocities that close the orientation error in `tau`
-//! seconds (`v* = log(q* q^-1) / tau`, world frame).
+//! with `v*` the tracked bodies' angular velocities that close the orientation error to the
+//! reference in `tau` seconds and follow the reference's own rate
+//! (`v* = log(q_ref q^-1) / tau + omega_ref`, world frame): the reference is the minimum-jerk
+//! approach of [`super::approach`] for `approach_time` seconds, then the target itself.
 
 use std::time::Instant;
 
 use nalgebra::{DMatrix, DVector, UnitQuaternion};
 
+use super::approach::{Approach, ApproachStart};
 use super::linearize::{linearize, Linearization, LinearizeScratch};
 use crate::data::Data;
 use crate::model::{BodyId, Model};
@@ -33,8 +36,10 @@ use crate::SimParams;
 /// FDAT's time constant and the coefficients of its QP.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FdatSettings {
-    /// Time to close the pose error, s (default 0.05, five steps).
+    /// Time to close the error to the reference, s (the environment's default 0.03, three steps).
     pub tau: f64,
+    /// Length of the minimum-jerk approach to the target, s (0: track the target from the start).
+    pub approach_time: f64,
     /// Coefficient `c_u` of the tracking term `||Hv a - (v* - v_base)||^2`.
     pub tracking: f64,
     /// Coefficient `c_d` of the change term `||a - a0||^2`.
@@ -69,17 +74,26 @@ pub enum FdatError {
     Qp(String),
 }
 
-/// FDAT state kept between steps: the QP's last active set (a warm start) and scratch.
+/// FDAT state kept between steps: the QP's last active set (a warm start), where the approach
+/// started, and scratch.
 #[derive(Debug, Clone, Default)]
 pub struct Tracker {
     warm: Option<Vec<VarState>>,
+    start: ApproachStart,
     scratch: LinearizeScratch,
 }
 
 impl Tracker {
-    /// Forget the warm start (call on reset).
+    /// Forget the warm start and the approach (call on reset and when the state is set).
     pub fn reset(&mut self) {
         self.warm = None;
+        self.start.clear();
+    }
+
+    /// The approach's phase for the coming step (`None`: track the target itself); the first
+    /// call after [`Tracker::reset`] starts the approach at the present pose.
+    pub fn approach(&mut self, data: &Data, s: &FdatSettings, h: f64) -> Option<Approach> {
+        self.start.phase(data, s.approach_time, h)
     }
 
     /// Excitations that drive the tracked generalized velocities `rows` towards `vstar`.
@@ -133,12 +147,14 @@ impl Tracker {
 }
 
 /// Tracked rows and target velocities that turn each body (dynamic, by id) towards its world
-/// target orientation in `tau` seconds: `omega* = log(q* q^-1) / tau`.
+/// target orientation: `omega* = log(q_ref q^-1) / tau + omega_ref`, with the reference on its
+/// way to the target while `approach` is under way and the target itself otherwise.
 pub fn orientation_targets(
     model: &Model,
     data: &Data,
     targets: &[(BodyId, UnitQuaternion<f64>)],
     tau: f64,
+    approach: Option<&Approach>,
 ) -> (Vec<usize>, Vec<f64>) {
     let mut rows = Vec::with_capacity(3 * targets.len());
     let mut vstar = Vec::with_capacity(3 * targets.len());
@@ -146,31 +162,40 @@ pub fn orientation_targets(
         let Some(k) = model.bodies.dof_index[b.0] else {
             continue;
         };
-        let err = (q * data.poses[b.0].rotation.inverse()).scaled_axis() / tau;
+        let (q_ref, w_ref) = match approach {
+            Some(a) => a.orientation(*b, q),
+            None => (*q, nalgebra::Vector3::zeros()),
+        };
+        let v = (q_ref * data.poses[b.0].rotation.inverse()).scaled_axis() / tau + w_ref;
         for i in 0..3 {
             rows.push(6 * k + 3 + i);
-            vstar.push(err[i]);
+            vstar.push(v[i]);
         }
     }
     (rows, vstar)
 }
 
-/// Tracked rows and target velocities that move a body's centre of mass to `target` (world) in
-/// `tau` seconds.
+/// Tracked rows and target velocities that move a body's centre of mass to `target` (world):
+/// `v* = (p_ref - p) / tau + v_ref`, the reference as in [`orientation_targets`].
 pub fn position_target(
     model: &Model,
     data: &Data,
     body: BodyId,
     target: &nalgebra::Vector3<f64>,
     tau: f64,
+    approach: Option<&Approach>,
 ) -> (Vec<usize>, Vec<f64>) {
     let Some(k) = model.bodies.dof_index[body.0] else {
         return (Vec::new(), Vec::new());
     };
-    let err = (target - data.poses[body.0].position) / tau;
+    let (p_ref, v_ref) = match approach {
+        Some(a) => a.position(body, target),
+        None => (*target, nalgebra::Vector3::zeros()),
+    };
+    let v = (p_ref - data.poses[body.0].position) / tau + v_ref;
     (
         (0..3).map(|i| 6 * k + i).collect(),
-        err.iter().copied().collect(),
+        v.iter().copied().collect(),
     )
 }
 

@@ -5,8 +5,10 @@
 //! - [`linearize`]: `u1(e) = u_base + Hv e` through the implicit step, activation included;
 //! - the QP itself is solved by [`crate::qp`] (exact, dense and diagonal-plus-low-rank), which
 //!   statics shares;
+//! - [`approach`]: the minimum-jerk reference FDAT follows on its way to a target;
 //! - [`controller`]: target velocities, the QP, warm starts.
 
+pub mod approach;
 pub mod controller;
 pub mod linearize;
 
