@@ -168,7 +168,7 @@ fn without_the_approach_fdat_overshoots_an_extension_target() {
         cfg.fdat.approach_time = approach_time;
         let model = sim::model::builtin::load("lumbar-spine").expect("model");
         let mut env = Env::new(model, cfg.clone(), Some(0)).expect("env");
-        env.reset(Some(0), Some(target.clone())).expect("reset");
+        env.reset(Some(0), Some(target)).expect("reset");
         // How far the distance climbs back after its lowest point so far: the overshoot.
         let (mut closest, mut rebound, mut at_51) = (f64::INFINITY, 0.0f64, f64::NAN);
         for k in 1..=100 {
