@@ -124,9 +124,9 @@ async fn create_returns_the_effective_config_and_spaces() {
         cfg["weights"],
         json!({"w_u": 1.0, "w_d": 0.001, "w_r": 0.01})
     );
-    // Task v1: the degree scale with Delta_t one step, holdable targets in the lumbar range of
+    // Task v1: the degree scale with Delta_t half a step, holdable targets in the lumbar range of
     // motion, the paper's strength.
-    assert_eq!(cfg["delta_t"], 0.01);
+    assert_eq!(cfg["delta_t"], 0.005);
     assert_eq!(cfg["tracking_scale"], "degrees");
     assert_eq!(cfg["observation"], "paper");
     assert_eq!(cfg["action"], "muscles");

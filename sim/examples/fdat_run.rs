@@ -5,7 +5,7 @@
 //! `cargo run --release -p artisynth-sim --example fdat_run -- [TAU [W_D [W_R [FORCE_SCALE]]]]`
 //! (defaults: the config's; `SEEDS=N` targets, default 20, from seed `SEED0` (default 0; the
 //! evaluation's 60 trials are `SEED0=1000000 SEEDS=60`); `APPROACH=T` sets `fdat.approach_time`
-//! (0: none); `QUIET=1` for the summary only). The
+//! (0: none); `DELTA_T=S` the reward's (and FDAT's) Delta_t; `QUIET=1` for the summary only). The
 //! summary also gives the worst trial's second-half mean and standard deviation of the distance
 //! (samples 51-100: the paper's error_c and error_s, docs/results.md).
 use sim::env::spine::SpineTask;
@@ -33,6 +33,9 @@ fn main() {
     }
     if let Some(t) = std::env::var("APPROACH").ok().and_then(|s| s.parse().ok()) {
         cfg.fdat.approach_time = t;
+    }
+    if let Some(t) = std::env::var("DELTA_T").ok().and_then(|s| s.parse().ok()) {
+        cfg.delta_t = t;
     }
     let nseeds: u64 = std::env::var("SEEDS")
         .ok()

@@ -66,7 +66,7 @@ fn reward_is_the_papers_formula_on_the_reported_terms() {
             .sum::<f64>()
             / 2.0;
         let phi_r: f64 = e.iter().map(|a| a * a).sum::<f64>() / 2.0;
-        // Task v1's scale: d in degrees, Delta_t = cfg.delta_t (0.01 s).
+        // Task v1's scale: d in degrees, Delta_t = cfg.delta_t (0.005 s).
         let d = t.info.distance;
         let phi_u = d * d / (2.0 * cfg.delta_t);
         assert!(

@@ -198,9 +198,10 @@ pub struct EnvConfig {
     pub bonus: f64,
     /// Reward weights.
     pub weights: Weights,
-    /// The paper's Delta_t of `phi_u = d^2 / (2 Delta_t)`, s: 0.01 (one step; with d in degrees this
-    /// puts the reward's optimum and FDAT's end point within a thousandth of a degree of every
-    /// holdable target, docs/model.md). Task v0 (`tracking_scale` `literal`) used 1.0.
+    /// The paper's Delta_t of `phi_u = d^2 / (2 Delta_t)`, s: 0.005 (half a step; with d in degrees
+    /// this puts the reward's optimum and FDAT's end point within about half a thousandth of a
+    /// degree of every holdable target, docs/model.md; 0.01 until 2026-12-16). Task v0
+    /// (`tracking_scale` `literal`) used 1.0.
     pub delta_t: f64,
     /// Spine target ranges.
     pub target_range: TargetRange,
@@ -236,7 +237,7 @@ impl Default for EnvConfig {
             success_threshold_m: 0.01,
             bonus: 1.0,
             weights: Weights::default(),
-            delta_t: 0.01,
+            delta_t: 0.005,
             target_range: TargetRange::default(),
             target_sampling: TargetSampling::Holdable,
             hold_max_activation: 0.9,
