@@ -198,3 +198,4 @@ def test_committed_policies_load_and_act(path: Path) -> None:
     if path.stem == "ppo_best":  # issue 14's run: task v1 with the linear distance penalty
         assert data["env"]["env_id"] == "artisynth_rl/LumbarSpine-v1"
         assert data["env"]["config"]["tracking_penalty"] == "linear"
+        assert data["env"]["config"]["action"] == "spans"
