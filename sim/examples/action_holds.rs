@@ -10,7 +10,6 @@
 use nalgebra::{DMatrix, DVector};
 use sim::env::spine::{SpineTarget, SpineTask};
 use sim::env::{ActionMode, Env, EnvConfig, Target};
-use sim::qp::{solve_dense, QpOptions};
 
 fn main() {
     let var = |k: &str, d: u64| {
@@ -43,15 +42,10 @@ fn main() {
             ..EnvConfig::default()
         };
         let e = Env::new(model.clone(), cfg, Some(0)).expect("env");
-        let of = e.action_of();
         let k = e.action_space().len();
-        let mut spread = DMatrix::zeros(of.len(), k);
-        for (m, a) in of.iter().enumerate() {
-            spread[(m, *a)] = 1.0;
-        }
         let residuals: Vec<f64> = balances
             .iter()
-            .map(|(m0, g)| tied_residual(m0, &(g * &spread)))
+            .map(|(m0, g)| sim::statics::tied_residual(m0, g, e.action_of(), k).expect("box QP"))
             .collect();
         summary(&format!("{action:?} ({k} actions)"), residuals);
     }
@@ -94,22 +88,6 @@ fn main() {
             residuals,
         );
     }
-}
-
-/// The least residual `|m0 + G a|` over `a` in [0, 1].
-fn tied_residual(m0: &DVector<f64>, g: &DMatrix<f64>) -> f64 {
-    let k = g.ncols();
-    let h = (g.transpose() * g + DMatrix::identity(k, k) * 1e-9) * 2.0;
-    let sol = solve_dense(
-        &h,
-        &(g.transpose() * m0 * 2.0),
-        &DVector::zeros(k),
-        &DVector::from_element(k, 1.0),
-        &QpOptions::default(),
-        None,
-    )
-    .expect("box QP");
-    (m0 + g * &sol.x).norm()
 }
 
 fn summary(label: &str, mut r: Vec<f64>) {

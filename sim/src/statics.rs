@@ -186,6 +186,34 @@ pub fn moment_balance_with(
     (m0, g)
 }
 
+/// The least moment residual `|m0 + G S x|` over actions `x` in [0, 1] when muscle `m` is driven
+/// by action `action_of[m]` (`S` spreads each of the `num_actions` actions over its muscles): how
+/// close an action mode (`crate::env::ActionMode`) can come to holding the balance `(m0, G)` of
+/// [`moment_balance`] (docs/model.md, "Action modes"). A dense box QP with a 1e-9 ridge.
+pub fn tied_residual(
+    m0: &DVector<f64>,
+    g: &DMatrix<f64>,
+    action_of: &[usize],
+    num_actions: usize,
+) -> Result<f64, QpError> {
+    let mut spread = DMatrix::zeros(action_of.len(), num_actions);
+    for (m, a) in action_of.iter().enumerate() {
+        spread[(m, *a)] = 1.0;
+    }
+    let gs = g * &spread;
+    let k = num_actions;
+    let h = (gs.transpose() * &gs + DMatrix::identity(k, k) * 1e-9) * 2.0;
+    let sol = solve_dense(
+        &h,
+        &(gs.transpose() * m0 * 2.0),
+        &DVector::zeros(k),
+        &DVector::from_element(k, 1.0),
+        &QpOptions::default(),
+        None,
+    )?;
+    Ok((m0 + &gs * &sol.x).norm())
+}
+
 /// The activations in [0, 1] that best hold the posture of `data` at rest (its velocities are
 /// ignored; muscle forces are taken at zero speed), and what is left unbalanced, with the
 /// model's tendon (`muscle_defaults.tendon`).

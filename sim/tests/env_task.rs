@@ -232,18 +232,11 @@ fn span_actions_tie_the_fascicles_of_a_group_that_cross_the_same_joints() {
         }
     }
     // Both sides of a multifidus fascicle from L1 share one action.
-    let l = model
-        .muscles
-        .name
-        .iter()
-        .position(|n| n == "MF_m1s_l")
-        .expect("MF_m1s_l");
-    let r = model
-        .muscles
-        .name
-        .iter()
-        .position(|n| n == "MF_m1s_r")
-        .expect("MF_m1s_r");
+    let index = |name: &str| {
+        let i = model.muscles.name.iter().position(|n| n == name);
+        i.unwrap_or_else(|| panic!("{name}"))
+    };
+    let (l, r) = (index("MF_m1s_l"), index("MF_m1s_r"));
     assert_eq!(of[l], of[r]);
     assert!(names[of[l]].starts_with("MF_"), "{}", names[of[l]]);
 }
@@ -252,7 +245,6 @@ fn span_actions_tie_the_fascicles_of_a_group_that_cross_the_same_joints() {
 fn spans_can_hold_a_sagittal_target_that_groups_cannot() {
     // docs/model.md, "Action modes": the least moment residual of a target posture at rest when
     // the fascicles are tied as the mode ties them (box QP over the mode's actions).
-    use nalgebra::{DMatrix, DVector};
     let residual = |action: ActionMode| {
         let env = spine_env(EnvConfig {
             action,
@@ -269,23 +261,8 @@ fn spans_can_hold_a_sagittal_target_that_groups_cannot() {
             },
         );
         let (m0, g) = sim::statics::moment_balance(&model, &task.target_posture(&model));
-        let k = env.action_space().len();
-        let mut spread = DMatrix::zeros(model.num_muscles(), k);
-        for (m, a) in env.action_of().iter().enumerate() {
-            spread[(m, *a)] = 1.0;
-        }
-        let gt = &g * &spread;
-        let h = (gt.transpose() * &gt + DMatrix::identity(k, k) * 1e-9) * 2.0;
-        let sol = sim::qp::solve_dense(
-            &h,
-            &(gt.transpose() * &m0 * 2.0),
-            &DVector::zeros(k),
-            &DVector::from_element(k, 1.0),
-            &sim::qp::QpOptions::default(),
-            None,
-        )
-        .expect("box QP");
-        (&m0 + &gt * &sol.x).norm()
+        sim::statics::tied_residual(&m0, &g, env.action_of(), env.action_space().len())
+            .expect("box QP")
     };
     let (groups, spans) = (residual(ActionMode::Groups), residual(ActionMode::Spans));
     println!("20 degrees of flexion: residual {groups:.3} N m with groups, {spans:.2e} with spans");

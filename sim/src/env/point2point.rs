@@ -7,6 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use super::config::{ConfigError, EnvConfig, ObservationMode};
 use super::space::BoxSpace;
 use super::task::{DistanceUnit, Target, TargetState, Task, TaskKind};
+use crate::fdat::approach::Approach;
 use crate::model::{BodyId, Model};
 use crate::Data;
 
@@ -183,7 +184,7 @@ impl Task for PointTask {
         model: &Model,
         data: &Data,
         tau: f64,
-        approach: Option<&crate::fdat::approach::Approach>,
+        approach: Option<&Approach>,
     ) -> (Vec<usize>, Vec<f64>) {
         crate::fdat::controller::position_target(
             model,

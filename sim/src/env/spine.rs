@@ -10,6 +10,7 @@ use super::config::{
 };
 use super::space::BoxSpace;
 use super::task::{DistanceUnit, Target, TargetState, Task, TaskKind};
+use crate::fdat::approach::Approach;
 use crate::math::{angle_between, quat_to_wxyz};
 use crate::model::{BodyId, Model};
 use crate::Data;
@@ -298,7 +299,7 @@ impl Task for SpineTask {
         model: &Model,
         data: &Data,
         tau: f64,
-        approach: Option<&crate::fdat::approach::Approach>,
+        approach: Option<&Approach>,
     ) -> (Vec<usize>, Vec<f64>) {
         let targets: Vec<_> = (0..5)
             .map(|i| (self.bodies[i], self.target_orientation[i]))

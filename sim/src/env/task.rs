@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::config::{ConfigError, EnvConfig, ObservationMode};
 use super::space::BoxSpace;
 use super::spine::SpineTarget;
+use crate::fdat::approach::Approach;
 use crate::model::Model;
 use crate::Data;
 
@@ -109,7 +110,7 @@ pub trait Task: std::fmt::Debug + Send + Sync {
         model: &Model,
         data: &Data,
         tau: f64,
-        approach: Option<&crate::fdat::approach::Approach>,
+        approach: Option<&Approach>,
     ) -> (Vec<usize>, Vec<f64>);
 
     /// Whether the muscles of `model` can hold the current target at rest (`crate::statics`);
