@@ -5,7 +5,7 @@ use nalgebra::Vector3;
 
 use crate::data::Data;
 use crate::model::file::TendonModel;
-use crate::muscle::{compliant_tendon_parts, tendon_parts, MuscleParams};
+use crate::muscle::{compliant_tendon_parts, tendon_parts_batch, MuscleArrays, MuscleParams};
 use crate::path::{compute_path, Link};
 use crate::Model;
 
@@ -19,6 +19,19 @@ pub fn muscle_params(model: &Model, m: usize) -> MuscleParams {
         optimal_fiber_length: lopt,
         tendon_slack_length: mu.tendon_slack_length[m],
         fiber_height: mu.fiber_height[m],
+        vmax: model.muscle_defaults.max_contraction_velocity,
+    }
+}
+
+/// Every muscle's parameters as arrays, for the force functions that take many muscles at once.
+#[inline]
+pub fn muscle_arrays(model: &Model) -> MuscleArrays<'_> {
+    let mu = &model.muscles;
+    MuscleArrays {
+        max_force: &mu.max_force,
+        optimal_fiber_length: &mu.optimal_fiber_length,
+        tendon_slack_length: &mu.tendon_slack_length,
+        fiber_height: &mu.fiber_height,
         vmax: model.muscle_defaults.max_contraction_velocity,
     }
 }
@@ -97,18 +110,31 @@ fn muscle_forces(model: &Model, data: &mut Data) {
             mask &= mask - 1;
         }
         data.muscle_velocity[m] = ldot;
-        let params = muscle_params(model, m);
-        let parts = match model.muscle_defaults.tendon {
-            TendonModel::Rigid => tendon_parts(&params, data.muscle_length[m], ldot),
-            TendonModel::Compliant => {
-                compliant_tendon_parts(&params, data.muscle_length[m], ldot, data.activation[m])
+    }
+    data.velocity = u;
+    match model.muscle_defaults.tendon {
+        TendonModel::Rigid => tendon_parts_batch(
+            &muscle_arrays(model),
+            &data.muscle_length,
+            &data.muscle_velocity,
+            &mut data.muscle_parts,
+        ),
+        TendonModel::Compliant => {
+            for m in 0..model.num_muscles() {
+                data.muscle_parts[m] = compliant_tendon_parts(
+                    &muscle_params(model, m),
+                    data.muscle_length[m],
+                    data.muscle_velocity[m],
+                    data.activation[m],
+                );
             }
-        };
+        }
+    }
+    for m in 0..model.num_muscles() {
+        let parts = &data.muscle_parts[m];
         data.muscle_active_gain[m] = parts.gain;
         data.muscle_passive_force[m] = parts.passive;
         data.muscle_force[m] = parts.force(data.activation[m]);
         data.fiber_length[m] = parts.fiber_length;
-        data.muscle_parts[m] = parts;
     }
-    data.velocity = u;
 }

@@ -694,6 +694,140 @@ pub fn tendon_parts(p: &MuscleParams, l_mt: f64, v_mt: f64) -> TendonParts {
     }
 }
 
+/// The architecture of many muscles as arrays (one entry per muscle), for [`tendon_parts_batch`].
+#[derive(Debug, Clone, Copy)]
+pub struct MuscleArrays<'a> {
+    /// Maximum isometric forces, N.
+    pub max_force: &'a [f64],
+    /// Optimal fiber lengths, m.
+    pub optimal_fiber_length: &'a [f64],
+    /// Tendon slack lengths, m.
+    pub tendon_slack_length: &'a [f64],
+    /// Fiber heights, m.
+    pub fiber_height: &'a [f64],
+    /// Maximum contraction velocity (shared), optimal lengths per second.
+    pub vmax: f64,
+}
+
+impl MuscleArrays<'_> {
+    /// Muscle `m`'s parameters.
+    pub fn get(&self, m: usize) -> MuscleParams {
+        MuscleParams {
+            max_force: self.max_force[m],
+            optimal_fiber_length: self.optimal_fiber_length[m],
+            tendon_slack_length: self.tendon_slack_length[m],
+            fiber_height: self.fiber_height[m],
+            vmax: self.vmax,
+        }
+    }
+}
+
+/// Muscles per pass of [`tendon_parts_batch`].
+const BATCH: usize = 8;
+
+/// [`tendon_parts`] of every muscle, `out[m] = tendon_parts(p.get(m), l_mt[m], v_mt[m])`, bit
+/// for bit: the same operations in the same order, arranged eight muscles at a time, so that the
+/// square roots and divisions of eight muscles run as vector instructions and their table
+/// look-ups, independent of each other, overlap in the processor (one muscle at a time, each
+/// muscle's chain of square root, division, look-up and products was mostly latency). Built for
+/// AVX when the CPU has it (detected at run time); the portable build otherwise.
+pub fn tendon_parts_batch(p: &MuscleArrays, l_mt: &[f64], v_mt: &[f64], out: &mut [TendonParts]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above).
+        unsafe { tendon_parts_batch_avx(p, l_mt, v_mt, out) };
+        return;
+    }
+    tendon_parts_batch_inline(p, l_mt, v_mt, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn tendon_parts_batch_avx(
+    p: &MuscleArrays,
+    l_mt: &[f64],
+    v_mt: &[f64],
+    out: &mut [TendonParts],
+) {
+    tendon_parts_batch_inline(p, l_mt, v_mt, out);
+}
+
+#[inline(always)]
+fn tendon_parts_batch_inline(
+    p: &MuscleArrays,
+    l_mt: &[f64],
+    v_mt: &[f64],
+    out: &mut [TendonParts],
+) {
+    let n = out.len();
+    let full = n - n % BATCH;
+    let t = tables();
+    for start in (0..full).step_by(BATCH) {
+        let r = start..start + BATCH;
+        let lane = |s: &[f64]| -> [f64; BATCH] { s[r.clone()].try_into().expect("eight") };
+        let (l, v) = (lane(l_mt), lane(v_mt));
+        let (ls, h, lopt, fm) = (
+            lane(p.tendon_slack_length),
+            lane(p.fiber_height),
+            lane(p.optimal_fiber_length),
+            lane(p.max_force),
+        );
+        let mut along = [0.0; BATCH];
+        let mut cos_a = [0.0; BATCH];
+        let mut dcos = [0.0; BATCH];
+        let mut inv_lopt = [0.0; BATCH];
+        let mut ln = [0.0; BATCH];
+        let mut vscale = [0.0; BATCH];
+        let mut vn = [0.0; BATCH];
+        for i in 0..BATCH {
+            along[i] = l[i] - ls[i];
+            let lf = (h[i] * h[i] + along[i] * along[i]).sqrt();
+            let inv_lf = 1.0 / lf;
+            cos_a[i] = along[i] * inv_lf;
+            dcos[i] = h[i] * h[i] * (inv_lf * inv_lf * inv_lf);
+            inv_lopt[i] = 1.0 / lopt[i];
+            ln[i] = lf * inv_lopt[i];
+            vscale[i] = 1.0 / (p.vmax * lopt[i]);
+            vn[i] = v[i] * cos_a[i] * vscale[i];
+        }
+        // The look-ups (for a slack muscle too: its result is discarded below).
+        let mut fl = [(0.0, 0.0); BATCH];
+        let mut fv = [(0.0, 0.0); BATCH];
+        let mut fpe = [(0.0, 0.0); BATCH];
+        for i in 0..BATCH {
+            fl[i] = t.active.eval(ln[i]);
+            fv[i] = t.velocity.eval(vn[i]);
+            fpe[i] = t.passive.eval(ln[i]);
+        }
+        for i in 0..BATCH {
+            out[start + i] = if along[i] <= 0.0 {
+                TendonParts {
+                    fiber_length: h[i] / lopt[i],
+                    ..TendonParts::default()
+                }
+            } else {
+                let ((fl, dfl), (fv, dfv), (fpe, dfpe)) = (fl[i], fv[i], fpe[i]);
+                let (cos_a, dcos) = (cos_a[i], dcos[i]);
+                let dln = cos_a * inv_lopt[i];
+                let dvn_dl = v[i] * vscale[i] * dcos;
+                let dvn_dv = cos_a * vscale[i];
+                let fm = fm[i];
+                TendonParts {
+                    gain: fm * fl * fv * cos_a,
+                    passive: fm * fpe * cos_a,
+                    gain_dl: fm * (dcos * fl * fv + cos_a * (dfl * dln * fv + fl * dfv * dvn_dl)),
+                    gain_dv: fm * cos_a * fl * dfv * dvn_dv,
+                    passive_dl: fm * (dcos * fpe + cos_a * dfpe * dln),
+                    fiber_length: ln[i],
+                }
+            };
+        }
+    }
+    for m in full..n {
+        out[m] = tendon_parts(&p.get(m), l_mt[m], v_mt[m]);
+    }
+}
+
 /// Static equilibrium of a unit with a compliant tendon (Millard's tendon force-length curve).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TendonEquilibrium {
