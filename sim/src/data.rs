@@ -73,8 +73,8 @@ pub struct Data {
 
     /// Scratch: system matrix, factored in place by `step` (`[nv * nv]`).
     pub(crate) system: Vec<f64>,
-    /// Scratch: the muscles' `J^T W J`, upper triangle (`[nv * nv]`).
-    pub(crate) muscle_system: Vec<f64>,
+    /// Scratch: the muscles of each pair of touched blocks, for the muscles' `J^T W J`.
+    pub(crate) muscle_pairs: crate::integrator::MusclePairs,
     /// Scratch: LU pivots, `[nv]`.
     pub(crate) pivots: Vec<usize>,
     /// Scratch: right-hand side / solution, `[nv]`.
@@ -135,7 +135,7 @@ impl Data {
             length_jacobian: vec![0.0; nm * nv],
             touched: vec![0; nm],
             system: vec![0.0; nv * nv],
-            muscle_system: vec![0.0; nv * nv],
+            muscle_pairs: crate::integrator::MusclePairs::new(model),
             pivots: vec![0; nv],
             rhs: vec![0.0; nv],
             force: vec![0.0; nv],

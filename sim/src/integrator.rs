@@ -384,10 +384,10 @@ fn assemble_elastic_stiffness_fd(
 
 /// Muscles: Q += -T J^T; A += (h dT/dv + h^2 dT/dl) J^T J; rhs += -h^2 dT/dl ldot0 J^T.
 ///
-/// Each muscle's row is non-zero only on the blocks of the bodies its path touches (one or two
-/// for most muscles). The rank-one update runs over those 6 x 6 blocks (fixed size, unrolled),
-/// only on and above the diagonal, into a symmetric scratch matrix that is added to A once,
-/// mirrored.
+/// Each muscle's row is non-zero only on the blocks of the bodies its path touches (one for most
+/// muscles: the sacrum is fixed). `J^T W J` is formed by 6 x 6 blocks: for each pair of touched
+/// blocks (bi <= bj), the sum over the muscles that touch both of `w ri rj^T`, accumulated in
+/// registers in muscle order and added to A once (above the diagonal, and mirrored below it).
 #[inline(never)]
 fn assemble_muscles(
     model: &Model,
@@ -403,7 +403,7 @@ fn assemble_muscles(
         unsafe { assemble_muscles_avx(model, h, data, a, q, rhs) };
         return;
     }
-    assemble_muscles_inline(model, h, data, a, q, rhs);
+    assemble_muscles_inline(model, h, data, a, q, rhs, pair_block);
 }
 
 /// [`assemble_muscles`] built for AVX: the same separate multiplies and adds, so the same bits.
@@ -417,7 +417,52 @@ unsafe fn assemble_muscles_avx(
     q: &mut [f64],
     rhs: &mut [f64],
 ) {
-    assemble_muscles_inline(model, h, data, a, q, rhs);
+    // SAFETY (of the closure): this function only runs where the CPU has AVX.
+    let kernel = |j: &[f64], nv, list: &[usize], w: &[f64], oi, oj| unsafe {
+        pair_block_avx(j, nv, list, w, oi, oj)
+    };
+    assemble_muscles_inline(model, h, data, a, q, rhs, kernel);
+}
+
+/// The muscles of each pair of blocks their rows can touch ([`crate::path::reach_mask`]), for
+/// [`assemble_muscles`]; built once per model. A block a muscle can reach but does not touch at
+/// the current posture is zero in its row and adds nothing.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct MusclePairs {
+    /// Dynamic bodies.
+    nd: usize,
+    /// Pair (bi, bj), bi <= bj, has its muscles in `muscles[start[bi nd + bj]..start[bi nd + bj + 1]]`.
+    start: Vec<usize>,
+    /// Muscle indices, ascending within each pair.
+    muscles: Vec<usize>,
+    /// Each muscle's weight `h dT/dv + h^2 dT/dl`, `[n_muscles]`.
+    weight: Vec<f64>,
+}
+
+impl MusclePairs {
+    pub(crate) fn new(model: &Model) -> Self {
+        let nd = model.num_dynamic();
+        let masks: Vec<u64> = (0..model.num_muscles())
+            .map(|m| crate::path::reach_mask(model, m))
+            .collect();
+        let mut start = vec![0; nd * nd + 1];
+        let mut muscles = Vec::new();
+        for bi in 0..nd {
+            for bj in 0..nd {
+                if bj >= bi {
+                    let both = (1u64 << bi) | (1u64 << bj);
+                    muscles.extend((0..masks.len()).filter(|&m| masks[m] & both == both));
+                }
+                start[bi * nd + bj + 1] = muscles.len();
+            }
+        }
+        Self {
+            nd,
+            start,
+            muscles,
+            weight: vec![0.0; masks.len()],
+        }
+    }
 }
 
 #[inline(always)]
@@ -428,10 +473,10 @@ fn assemble_muscles_inline(
     a: &mut [f64],
     q: &mut [f64],
     rhs: &mut [f64],
+    pair_block: impl Fn(&[f64], usize, &[usize], &[f64], usize, usize) -> [[f64; 6]; 6],
 ) {
     let nv = model.nv();
-    let mut sym = std::mem::take(&mut data.muscle_system);
-    sym.iter_mut().for_each(|x| *x = 0.0);
+    let mut pairs = std::mem::take(&mut data.muscle_pairs);
     for m in 0..model.num_muscles() {
         let v = data.muscle_velocity[m];
         let act = data.activation[m];
@@ -440,9 +485,8 @@ fn assemble_muscles_inline(
         data.muscle_stiffness[m] = t_l;
         data.muscle_damping[m] = t_v;
         let row = &data.length_jacobian[m * nv..(m + 1) * nv];
-        let w = h * t_v + h * h * t_l;
+        pairs.weight[m] = h * t_v + h * h * t_l;
         let extra = -h * h * t_l * v;
-        // Pairs of touched blocks (bi <= bj), straight from the mask's bits.
         let mut mi = data.touched[m];
         while mi != 0 {
             let bi = 6 * mi.trailing_zeros() as usize;
@@ -453,39 +497,104 @@ fn assemble_muscles_inline(
                 qs[k] -= t * ri[k];
                 rs[k] += extra * ri[k];
             }
-            add_outer6_upper(&mut sym, nv, bi, w, &ri);
-            let mut mj = mi & (mi - 1);
-            while mj != 0 {
-                let bj = 6 * mj.trailing_zeros() as usize;
-                add_outer6(&mut sym, nv, bi, bj, w, &ri, &block6(row, bj));
-                mj &= mj - 1;
-            }
             mi &= mi - 1;
         }
     }
-    // The upper triangle, mirrored below the diagonal.
-    for r in 0..nv {
-        a[r * nv + r] += sym[r * nv + r];
-        for c in r + 1..nv {
-            let x = sym[r * nv + c];
-            a[r * nv + c] += x;
-            a[c * nv + r] += x;
+    let nd = pairs.nd;
+    for bi in 0..nd {
+        for bj in bi..nd {
+            let p = bi * nd + bj;
+            let list = &pairs.muscles[pairs.start[p]..pairs.start[p + 1]];
+            if list.is_empty() {
+                continue;
+            }
+            let (oi, oj) = (6 * bi, 6 * bj);
+            let acc = pair_block(&data.length_jacobian, nv, list, &pairs.weight, oi, oj);
+            for k in 0..6 {
+                let r = oi + k;
+                if bi == bj {
+                    // The upper triangle, mirrored: the block stays exactly symmetric.
+                    a[r * nv + r] += acc[k][k];
+                    for l in k + 1..6 {
+                        let c = oi + l;
+                        a[r * nv + c] += acc[k][l];
+                        a[c * nv + r] += acc[k][l];
+                    }
+                } else {
+                    for l in 0..6 {
+                        let c = oj + l;
+                        a[r * nv + c] += acc[k][l];
+                        a[c * nv + r] += acc[k][l];
+                    }
+                }
+            }
         }
     }
-    data.muscle_system = sym;
+    data.muscle_pairs = pairs;
 }
 
-/// The upper triangle (column >= row) of `add_outer6(s, n, b, b, w, x, x)`.
-#[inline(always)]
-fn add_outer6_upper(s: &mut [f64], n: usize, b: usize, w: f64, x: &[f64; 6]) {
-    for k in 0..6 {
-        let wk = w * x[k];
-        let start = (b + k) * n + b;
-        let dst: &mut [f64; 6] = (&mut s[start..start + 6]).try_into().expect("six");
-        for l in k..6 {
-            dst[l] += wk * x[l];
+/// The 6 x 6 block `sum over m in list of (w_m ri) rj^T` of the muscles' `J^T W J`, with `ri`
+/// and `rj` the entries `oi..oi + 6` and `oj..oj + 6` of muscle m's row of the `nv`-column
+/// Jacobian `jac`, in list order.
+fn pair_block(
+    jac: &[f64],
+    nv: usize,
+    list: &[usize],
+    weight: &[f64],
+    oi: usize,
+    oj: usize,
+) -> [[f64; 6]; 6] {
+    let mut acc = [[0.0f64; 6]; 6];
+    for &m in list {
+        let row = &jac[m * nv..(m + 1) * nv];
+        let ri: &[f64; 6] = row[oi..oi + 6].try_into().expect("six");
+        let rj: &[f64; 6] = row[oj..oj + 6].try_into().expect("six");
+        let w = weight[m];
+        for k in 0..6 {
+            let wk = w * ri[k];
+            for l in 0..6 {
+                acc[k][l] += wk * rj[l];
+            }
         }
     }
+    acc
+}
+
+/// [`pair_block`] with AVX registers holding the block (four and two columns per row): the same
+/// multiplies and adds in the same order, so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn pair_block_avx(
+    jac: &[f64],
+    nv: usize,
+    list: &[usize],
+    weight: &[f64],
+    oi: usize,
+    oj: usize,
+) -> [[f64; 6]; 6] {
+    use std::arch::x86_64::*;
+    let mut lo = [_mm256_setzero_pd(); 6];
+    let mut hi = [_mm_setzero_pd(); 6];
+    for &m in list {
+        let row = &jac[m * nv..(m + 1) * nv];
+        let ri: &[f64; 6] = row[oi..oi + 6].try_into().expect("six");
+        let rj: &[f64; 6] = row[oj..oj + 6].try_into().expect("six");
+        // SAFETY: rj holds six values: four from rj[0], two from rj[4].
+        let (rl, rh) = (_mm256_loadu_pd(rj.as_ptr()), _mm_loadu_pd(rj[4..].as_ptr()));
+        let w = weight[m];
+        for k in 0..6 {
+            let b = _mm256_set1_pd(w * ri[k]);
+            lo[k] = _mm256_add_pd(lo[k], _mm256_mul_pd(b, rl));
+            hi[k] = _mm_add_pd(hi[k], _mm_mul_pd(_mm256_castpd256_pd128(b), rh));
+        }
+    }
+    let mut acc = [[0.0f64; 6]; 6];
+    for k in 0..6 {
+        // SAFETY: each row of acc has six slots.
+        _mm256_storeu_pd(acc[k].as_mut_ptr(), lo[k]);
+        _mm_storeu_pd(acc[k][4..].as_mut_ptr(), hi[k]);
+    }
+    acc
 }
 
 /// Entries `b..b + 6` of `row`.
@@ -494,20 +603,6 @@ pub(crate) fn block6(row: &[f64], b: usize) -> [f64; 6] {
     let mut out = [0.0; 6];
     out.copy_from_slice(&row[b..b + 6]);
     out
-}
-
-/// `s[r0 + k][c0 + l] += (w ri[k]) rj[l]` for the 6 x 6 block at (`r0`, `c0`) of the row-major
-/// `n`-column matrix `s`.
-#[inline(always)]
-fn add_outer6(s: &mut [f64], n: usize, r0: usize, c0: usize, w: f64, ri: &[f64; 6], rj: &[f64; 6]) {
-    for k in 0..6 {
-        let wk = w * ri[k];
-        let start = (r0 + k) * n + c0;
-        let dst: &mut [f64; 6] = (&mut s[start..start + 6]).try_into().expect("six");
-        for l in 0..6 {
-            dst[l] += wk * rj[l];
-        }
-    }
 }
 
 /// [`lu_factor`] built for AVX when the CPU has it (detected at run time), else the portable

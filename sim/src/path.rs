@@ -60,6 +60,35 @@ pub fn max_points(model: &Model, m: usize) -> usize {
         .sum()
 }
 
+/// The dynamic bodies whose generalized forces muscle `m`'s path can ever act on, as a mask
+/// (bit k: dynamic body k): the bodies of its points and wrap surfaces, and for a point on a
+/// kinematic body, the bodies its motion follows. A superset of the touched blocks of any
+/// posture's length Jacobian row.
+pub fn reach_mask(model: &Model, m: usize) -> u64 {
+    fn body_mask(model: &Model, body: BodyId) -> u64 {
+        let b = &model.bodies;
+        if let Some(k) = b.dof_index[body.0] {
+            return 1 << k;
+        }
+        let Some(c) = model.couplings.iter().find(|c| c.body == body) else {
+            return 0;
+        };
+        let sp = &model.springs;
+        body_mask(model, c.parent)
+            | body_mask(model, sp.child[c.spring.0])
+            | body_mask(model, sp.parent[c.spring.0])
+    }
+    model
+        .muscles
+        .path_of(m)
+        .iter()
+        .map(|e| match e {
+            PathElement::Point { body, .. } => body_mask(model, *body),
+            PathElement::Wrap { surface, .. } => body_mask(model, model.wraps[surface.0].body),
+        })
+        .fold(0, |a, b| a | b)
+}
+
 /// Compute muscle `m`'s world path into `out` (which must hold [`max_points`] entries). Returns
 /// the number of points written and the path length.
 pub fn compute_path(
