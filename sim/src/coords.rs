@@ -97,9 +97,19 @@ pub struct ForceMap {
     com: Vec<Vector3<f64>>,
     /// Per coupling, its [`CouplingFrame`], `[n_couplings]`.
     coupling: Vec<CouplingFrame>,
-    /// Per body, its first generalized velocity when it is dynamic (the direct path of
-    /// [`ForceMap::add`]), `[n_bodies]`.
-    dynamic_offset: Vec<Option<usize>>,
+    /// Per body, how a force on it maps (the direct paths of [`ForceMap::add`]), `[n_bodies]`.
+    target: Vec<Target>,
+}
+
+/// Where [`ForceMap::add`] sends a force on a body.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Target {
+    /// A dynamic body, with its first generalized velocity.
+    Dynamic(usize),
+    /// A fixed body (absorbs the force), or a dynamic body without coordinates.
+    Nothing,
+    /// A kinematic body: through [`map_point_force`].
+    Kinematic,
 }
 
 impl ForceMap {
@@ -111,10 +121,14 @@ impl ForceMap {
                 (Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
                 model.couplings.len()
             ],
-            dynamic_offset: (0..model.bodies.name.len())
+            target: (0..model.bodies.name.len())
                 .map(|b| match model.bodies.kind[b] {
-                    BodyKind::Dynamic => model.bodies.dof_index[b].map(|k| 6 * k),
-                    _ => None,
+                    BodyKind::Dynamic => match model.bodies.dof_index[b] {
+                        Some(k) => Target::Dynamic(6 * k),
+                        None => Target::Nothing,
+                    },
+                    BodyKind::Fixed => Target::Nothing,
+                    BodyKind::Kinematic => Target::Kinematic,
                 })
                 .collect(),
         }
@@ -132,6 +146,7 @@ impl ForceMap {
 
     /// Add the generalized force of a world force `f` at world point `r` on `body` to `q`, as
     /// [`add_point_force`] does.
+    #[inline]
     pub fn add(
         &self,
         model: &Model,
@@ -140,17 +155,21 @@ impl ForceMap {
         f: &Vector3<f64>,
         q: &mut [f64],
     ) {
-        if let Some(o) = self.dynamic_offset[body.0] {
-            // The dynamic-body case of `map_point_force`, without its look-ups.
-            let t = (r - self.com[body.0]).cross(f);
-            let qs: &mut [f64; 6] = (&mut q[o..o + 6]).try_into().expect("six");
-            qs[0] += f.x;
-            qs[1] += f.y;
-            qs[2] += f.z;
-            qs[3] += t.x;
-            qs[4] += t.y;
-            qs[5] += t.z;
-            return;
+        match self.target[body.0] {
+            Target::Dynamic(o) => {
+                // The dynamic-body case of `map_point_force`, without its look-ups.
+                let t = (r - self.com[body.0]).cross(f);
+                let qs: &mut [f64; 6] = (&mut q[o..o + 6]).try_into().expect("six");
+                qs[0] += f.x;
+                qs[1] += f.y;
+                qs[2] += f.z;
+                qs[3] += t.x;
+                qs[4] += t.y;
+                qs[5] += t.z;
+                return;
+            }
+            Target::Nothing => return,
+            Target::Kinematic => {}
         }
         let com = |b: BodyId| self.com[b.0];
         let frame = |i: usize| self.coupling[i];

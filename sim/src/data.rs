@@ -70,6 +70,9 @@ pub struct Data {
     pub length_jacobian: Vec<f64>,
     /// Bit k set when muscle m's path touches dynamic body k, `[n_muscles]`.
     pub touched: Vec<u64>,
+    /// Bit k set when muscle m's path can ever touch dynamic body k ([`crate::path::reach_mask`]):
+    /// its row is zero outside these blocks at every posture, `[n_muscles]`.
+    pub(crate) reach: Vec<u64>,
 
     /// Scratch: system matrix, factored in place by `step` (`[nv * nv]`).
     pub(crate) system: Vec<f64>,
@@ -134,6 +137,7 @@ impl Data {
             path_count: vec![0; nm],
             length_jacobian: vec![0.0; nm * nv],
             touched: vec![0; nm],
+            reach: (0..nm).map(|m| crate::path::reach_mask(model, m)).collect(),
             system: vec![0.0; nv * nv],
             muscle_pairs: crate::integrator::MusclePairs::new(model),
             pivots: vec![0; nv],

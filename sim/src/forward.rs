@@ -47,7 +47,9 @@ pub fn path_update(model: &Model, data: &mut Data) {
         data.path_count[m] = count;
         data.muscle_length[m] = length;
         let row = &mut data.length_jacobian[m * nv..(m + 1) * nv];
-        row.iter_mut().for_each(|x| *x = 0.0);
+        // Outside its reach the row is zero for good (never written).
+        let reach = data.reach[m];
+        for_blocks(reach, |b| row[b..b + 6].fill(0.0));
         for i in start..start + count.saturating_sub(1) {
             let (a, b) = (&data.path_points[i], &data.path_points[i + 1]);
             // A segment between two points of one rigid body pulls that body against itself:
@@ -65,12 +67,22 @@ pub fn path_update(model: &Model, data: &mut Data) {
             data.force_map.add(model, a.body, &a.position, &(-u), row);
         }
         let mut mask = 0u64;
-        for k in 0..model.num_dynamic() {
-            if row[6 * k..6 * k + 6].iter().any(|x| *x != 0.0) {
-                mask |= 1 << k;
+        for_blocks(reach, |b| {
+            if row[b..b + 6].iter().any(|x| *x != 0.0) {
+                mask |= 1 << (b / 6);
             }
-        }
+        });
         data.touched[m] = mask;
+    }
+}
+
+/// `f(6 k)` for each set bit k of `mask`, lowest first.
+#[inline(always)]
+fn for_blocks(mask: u64, mut f: impl FnMut(usize)) {
+    let mut mi = mask;
+    while mi != 0 {
+        f(6 * mi.trailing_zeros() as usize);
+        mi &= mi - 1;
     }
 }
 
