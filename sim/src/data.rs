@@ -78,6 +78,11 @@ pub struct Data {
     pub(crate) system: Vec<f64>,
     /// Scratch: the muscles of each pair of touched blocks, for the muscles' `J^T W J`.
     pub(crate) muscle_pairs: crate::integrator::MusclePairs,
+    /// Scratch: the system copied with rows padded to a multiple of four and factored in place,
+    /// `[nv * padded_stride(nv)]` (padding columns stay zero).
+    pub(crate) system_padded: Vec<f64>,
+    /// Scratch: the pivot row of the padded factorization, `[padded_stride(nv)]`.
+    pub(crate) pivot_row: Vec<f64>,
     /// Scratch: LU pivots, `[nv]`.
     pub(crate) pivots: Vec<usize>,
     /// Scratch: right-hand side / solution, `[nv]`.
@@ -140,6 +145,8 @@ impl Data {
             reach: (0..nm).map(|m| crate::path::reach_mask(model, m)).collect(),
             system: vec![0.0; nv * nv],
             muscle_pairs: crate::integrator::MusclePairs::new(model),
+            system_padded: vec![0.0; nv * crate::linalg::padded_stride(nv)],
+            pivot_row: vec![0.0; crate::linalg::padded_stride(nv)],
             pivots: vec![0; nv],
             rhs: vec![0.0; nv],
             force: vec![0.0; nv],

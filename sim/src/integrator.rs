@@ -20,7 +20,7 @@ use crate::data::{Data, Divergence};
 use crate::forward::{forward, gather_velocity};
 use crate::kinematics::spring_frames;
 use crate::kinematics::Pose;
-use crate::linalg::{lu_factor, lu_solve};
+use crate::linalg::{lu_factor_padded, lu_solve_padded, padded_stride};
 use crate::math::skew;
 use crate::model::{BodyId, Model, SpringId};
 use crate::muscle::activation_decay;
@@ -605,22 +605,25 @@ pub(crate) fn block6(row: &[f64], b: usize) -> [f64; 6] {
     out
 }
 
-/// [`lu_factor`] built for AVX when the CPU has it (detected at run time), else the portable
-/// build: the same separate multiplies and subtractions in the same order, so the same bits.
+/// Factor `data.system` (`nv x nv`) into `data.system_padded` with [`lu_factor_padded`] (the
+/// same bits as [`crate::linalg::lu_factor`] of `data.system`).
 #[inline(never)]
-fn lu_factor_dispatch(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: the CPU supports AVX (checked just above).
-        return unsafe { lu_factor_avx(a, n, piv) };
+fn lu_factor_step(data: &mut Data, nv: usize) -> bool {
+    let stride = padded_stride(nv);
+    for (dst, src) in data
+        .system_padded
+        .chunks_exact_mut(stride)
+        .zip(data.system.chunks_exact(nv))
+    {
+        dst[..nv].copy_from_slice(src);
     }
-    lu_factor(a, n, piv)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-unsafe fn lu_factor_avx(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
-    lu_factor(a, n, piv)
+    lu_factor_padded(
+        &mut data.system_padded,
+        nv,
+        stride,
+        &mut data.pivots,
+        &mut data.pivot_row,
+    )
 }
 
 /// Position-dependent forces that involve `body`: the springs attached to it and the loads on it.
@@ -715,12 +718,18 @@ pub fn step_in_range(model: &Model, params: &SimParams, data: &mut Data) -> Opti
     advance_activation(model, params, data);
     assemble(model, params, data);
     let nv = model.nv();
-    let ok = lu_factor_dispatch(&mut data.system, nv, &mut data.pivots);
+    let ok = lu_factor_step(data, nv);
     if !ok {
         data.divergence = Some(Divergence::Singular);
         return data.divergence;
     }
-    lu_solve(&data.system, nv, &data.pivots, &mut data.rhs);
+    lu_solve_padded(
+        &data.system_padded,
+        nv,
+        padded_stride(nv),
+        &data.pivots,
+        &mut data.rhs,
+    );
     let mut u1 = std::mem::take(&mut data.rhs);
     for (x, u) in u1.iter_mut().zip(data.velocity.iter()) {
         *x += u;

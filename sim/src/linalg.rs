@@ -49,6 +49,134 @@ pub fn lu_factor(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
     true
 }
 
+/// Row stride of a matrix for [`lu_factor_padded`]: `n` rounded up to a multiple of four.
+pub fn padded_stride(n: usize) -> usize {
+    n.div_ceil(4) * 4
+}
+
+/// [`lu_factor`] of the `n x n` matrix stored row-major with row stride `stride` (a multiple of
+/// four, at least `n`; the padding columns must be zero), with the same result bit for bit: every
+/// entry right of the pivot gets the same single multiply-subtract. The row updates run over
+/// whole aligned groups of four columns, the columns left of the pivot multiplied by zeros from a
+/// copy of the pivot row (`pivot_row`, `stride` long), so that they vectorize without a scalar
+/// head or tail.
+///
+/// Built for AVX when the CPU has it (detected at run time: the row update in 256-bit registers,
+/// still separate multiplies and subtractions, so the same bits), else the portable build.
+pub fn lu_factor_padded(
+    a: &mut [f64],
+    n: usize,
+    stride: usize,
+    piv: &mut [usize],
+    pivot_row: &mut [f64],
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above).
+        return unsafe { lu_factor_padded_avx(a, n, stride, piv, pivot_row) };
+    }
+    lu_factor_padded_with(a, n, stride, piv, pivot_row, |row, tail, f| {
+        for (x, y) in row.iter_mut().zip(tail) {
+            *x -= f * y;
+        }
+    })
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn lu_factor_padded_avx(
+    a: &mut [f64],
+    n: usize,
+    stride: usize,
+    piv: &mut [usize],
+    pivot_row: &mut [f64],
+) -> bool {
+    use std::arch::x86_64::*;
+    lu_factor_padded_with(a, n, stride, piv, pivot_row, |row, tail, f| {
+        let fb = _mm256_set1_pd(f);
+        let len = row.len().min(tail.len()) & !3;
+        let (xp, yp) = (row.as_mut_ptr(), tail.as_ptr());
+        let mut c = 0;
+        while c < len {
+            // SAFETY: c + 4 <= len, which neither slice exceeds.
+            let x = _mm256_loadu_pd(xp.add(c));
+            let y = _mm256_loadu_pd(yp.add(c));
+            _mm256_storeu_pd(xp.add(c), _mm256_sub_pd(x, _mm256_mul_pd(fb, y)));
+            c += 4;
+        }
+    })
+}
+
+/// [`lu_factor_padded`] with the row update `row -= f tail` (equal lengths, a multiple of four)
+/// supplied by the caller.
+#[inline(always)]
+fn lu_factor_padded_with(
+    a: &mut [f64],
+    n: usize,
+    stride: usize,
+    piv: &mut [usize],
+    pivot_row: &mut [f64],
+    update: impl Fn(&mut [f64], &[f64], f64),
+) -> bool {
+    assert!(stride % 4 == 0 && stride >= n && a.len() >= n * stride && pivot_row.len() >= stride);
+    for k in 0..n {
+        let mut p = k;
+        let mut best = a[k * stride + k].abs();
+        for i in k + 1..n {
+            let v = a[i * stride + k].abs();
+            if v > best {
+                best = v;
+                p = i;
+            }
+        }
+        if !(best.is_finite() && best > 0.0) {
+            return false;
+        }
+        piv[k] = p;
+        if p != k {
+            for j in 0..stride {
+                a.swap(k * stride + j, p * stride + j);
+            }
+        }
+        let inv = 1.0 / a[k * stride + k];
+        let j0 = (k + 1) & !3;
+        let tail = &mut pivot_row[j0..stride];
+        tail.copy_from_slice(&a[k * stride + j0..(k + 1) * stride]);
+        tail[..k + 1 - j0].fill(0.0);
+        let tail = &pivot_row[j0..stride];
+        for row in a[(k + 1) * stride..n * stride].chunks_exact_mut(stride) {
+            let f = row[k] * inv;
+            row[k] = f;
+            if f != 0.0 {
+                // Left of column k + 1 the pivot row copy is zero: x - f 0 = x.
+                update(&mut row[j0..], tail, f);
+            }
+        }
+    }
+    true
+}
+
+/// [`lu_solve`] for a factorization from [`lu_factor_padded`] (row stride `stride`).
+pub fn lu_solve_padded(lu: &[f64], n: usize, stride: usize, piv: &[usize], b: &mut [f64]) {
+    for k in 0..n {
+        b.swap(k, piv[k]);
+    }
+    for i in 0..n {
+        let mut s = b[i];
+        for j in 0..i {
+            s -= lu[i * stride + j] * b[j];
+        }
+        b[i] = s;
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for j in i + 1..n {
+            s -= lu[i * stride + j] * b[j];
+        }
+        b[i] = s / lu[i * stride + i];
+    }
+}
+
 /// Solve `A x = b` in place with a factorization from [`lu_factor`].
 pub fn lu_solve(lu: &[f64], n: usize, piv: &[usize], b: &mut [f64]) {
     for k in 0..n {
