@@ -73,6 +73,8 @@ pub struct Data {
     /// Bit k set when muscle m's path can ever touch dynamic body k ([`crate::path::reach_mask`]):
     /// its row is zero outside these blocks at every posture, `[n_muscles]`.
     pub(crate) reach: Vec<u64>,
+    /// True when muscle m's path is points only (no wrap surface), `[n_muscles]`.
+    pub(crate) points_only: Vec<bool>,
 
     /// Scratch: system matrix, factored in place by `step` (`[nv * nv]`).
     pub(crate) system: Vec<f64>,
@@ -143,6 +145,12 @@ impl Data {
             length_jacobian: vec![0.0; nm * nv],
             touched: vec![0; nm],
             reach: (0..nm).map(|m| crate::path::reach_mask(model, m)).collect(),
+            points_only: (0..nm)
+                .map(|m| {
+                    (model.muscles.path_of(m).iter())
+                        .all(|e| matches!(e, crate::model::PathElement::Point { .. }))
+                })
+                .collect(),
             system: vec![0.0; nv * nv],
             muscle_pairs: crate::integrator::MusclePairs::new(model),
             system_padded: vec![0.0; nv * crate::linalg::padded_stride(nv)],

@@ -6,6 +6,7 @@ use nalgebra::Vector3;
 use crate::data::Data;
 use crate::model::file::TendonModel;
 use crate::muscle::{compliant_tendon_parts, tendon_parts_batch, MuscleArrays, MuscleParams};
+use crate::model::PathElement;
 use crate::path::{compute_path, Link};
 use crate::Model;
 
@@ -42,14 +43,21 @@ pub fn path_update(model: &Model, data: &mut Data) {
     data.force_map.update(model, &data.poses);
     for m in 0..model.num_muscles() {
         let (start, end) = (data.path_slot[m], data.path_slot[m + 1]);
-        let (count, length) =
-            compute_path(model, &data.poses, m, &mut data.path_points[start..end]);
-        data.path_count[m] = count;
-        data.muscle_length[m] = length;
         let row = &mut data.length_jacobian[m * nv..(m + 1) * nv];
         // Outside its reach the row is zero for good (never written).
         let reach = data.reach[m];
         for_blocks(reach, |b| row[b..b + 6].fill(0.0));
+        let out = &mut data.path_points[start..end];
+        if data.points_only[m] {
+            let length = straight_path(model, &data.poses, &data.force_map, m, out, row);
+            data.path_count[m] = end - start;
+            data.muscle_length[m] = length;
+            data.touched[m] = touched_blocks(reach, row);
+            continue;
+        }
+        let (count, length) = compute_path(model, &data.poses, m, out);
+        data.path_count[m] = count;
+        data.muscle_length[m] = length;
         for i in start..start + count.saturating_sub(1) {
             let (a, b) = (&data.path_points[i], &data.path_points[i + 1]);
             // A segment between two points of one rigid body pulls that body against itself:
@@ -66,14 +74,65 @@ pub fn path_update(model: &Model, data: &mut Data) {
             data.force_map.add(model, b.body, &b.position, &u, row);
             data.force_map.add(model, a.body, &a.position, &(-u), row);
         }
-        let mut mask = 0u64;
-        for_blocks(reach, |b| {
-            if row[b..b + 6].iter().any(|x| *x != 0.0) {
-                mask |= 1 << (b / 6);
-            }
-        });
-        data.touched[m] = mask;
+        data.touched[m] = touched_blocks(reach, row);
     }
+}
+
+/// The blocks of `reach` where `row` is not zero, as a mask.
+#[inline(always)]
+fn touched_blocks(reach: u64, row: &[f64]) -> u64 {
+    let mut mask = 0u64;
+    for_blocks(reach, |b| {
+        if row[b..b + 6].iter().any(|x| *x != 0.0) {
+            mask |= 1 << (b / 6);
+        }
+    });
+    mask
+}
+
+/// For a muscle whose path is points only (no wrap surface): its path points into `out`, its
+/// length Jacobian added to `row` (zero on entry), and its length.
+/// One pass over the points, with the same arithmetic as [`compute_path`] followed by the
+/// segment loop of [`path_update`], so the same bits.
+#[inline(always)]
+fn straight_path(
+    model: &Model,
+    poses: &[crate::kinematics::Pose],
+    force_map: &crate::coords::ForceMap,
+    m: usize,
+    out: &mut [crate::path::PathPoint],
+    row: &mut [f64],
+) -> f64 {
+    let elems = model.muscles.path_of(m);
+    let mut length = 0.0;
+    for (k, (e, slot)) in elems.iter().zip(out.iter_mut()).enumerate() {
+        let PathElement::Point { body, local } = *e else {
+            unreachable!("a path of points only")
+        };
+        let position = poses[body.0].point(&local);
+        *slot = crate::path::PathPoint {
+            position,
+            body,
+            link: if k + 1 < elems.len() {
+                Link::Straight
+            } else {
+                Link::End
+            },
+        };
+    }
+    for k in 1..elems.len() {
+        let (a, b) = (&out[k - 1], &out[k]);
+        let d = b.position - a.position;
+        let n = d.norm();
+        length += n;
+        if a.body == b.body || n < 1e-12 {
+            continue;
+        }
+        let u: Vector3<f64> = d / n;
+        force_map.add(model, b.body, &b.position, &u, row);
+        force_map.add(model, a.body, &a.position, &(-u), row);
+    }
+    length
 }
 
 /// `f(6 k)` for each set bit k of `mask`, lowest first.
