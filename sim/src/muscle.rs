@@ -465,6 +465,81 @@ impl HermiteTable {
     }
 }
 
+impl HermiteTable {
+    /// [`HermiteTable::eval`] at four abscissae in AVX registers, bit for bit: the segment
+    /// chosen by comparisons and blends, the piece by truncation, the four pieces' coefficients
+    /// loaded and transposed, the cubic and its slope by the same separate multiplies and adds.
+    ///
+    /// # Safety
+    ///
+    /// The CPU must have AVX. Call it only from a function built for AVX (`#[target_feature(enable
+    /// = "avx")]`): it is always inlined there, with the look-ups of its neighbours, so that the
+    /// processor overlaps them.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub unsafe fn eval4_avx(&self, x: &[f64; 4]) -> ([f64; 4], [f64; 4]) {
+        use std::arch::x86_64::*;
+        let xv = _mm256_loadu_pd(x.as_ptr());
+        let g0 = &self.segments[0];
+        let (mut inv_h, mut base, mut first, mut last) = (
+            _mm256_set1_pd(g0.inv_h),
+            _mm256_set1_pd(g0.base),
+            _mm256_set1_pd(g0.first_f),
+            _mm256_set1_pd(f64::from(g0.last)),
+        );
+        // Segment i where x lies above the end of segment i - 1 (the ends ascend).
+        for i in 1..MAX_SEGMENTS {
+            let above = _mm256_cmp_pd::<_CMP_GT_OQ>(xv, _mm256_set1_pd(self.segments[i - 1].end));
+            let g = &self.segments[i];
+            inv_h = _mm256_blendv_pd(inv_h, _mm256_set1_pd(g.inv_h), above);
+            base = _mm256_blendv_pd(base, _mm256_set1_pd(g.base), above);
+            first = _mm256_blendv_pd(first, _mm256_set1_pd(g.first_f), above);
+            last = _mm256_blendv_pd(last, _mm256_set1_pd(f64::from(g.last)), above);
+        }
+        // `max` returns its second operand when the first is NaN, as f64::max does.
+        let r = _mm256_max_pd(_mm256_add_pd(_mm256_mul_pd(xv, inv_h), base), first);
+        let k = _mm256_min_pd(_mm256_round_pd::<_MM_FROUND_TO_ZERO>(r), last);
+        let t = _mm256_sub_pd(r, k);
+        let mut idx = [0i32; 4];
+        _mm_storeu_si128(idx.as_mut_ptr().cast(), _mm256_cvttpd_epi32(k));
+        let row = |i: usize| {
+            let c = &self.coef[idx[i] as usize];
+            _mm256_loadu_pd(c.as_ptr())
+        };
+        let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
+        let (t0, t1) = (_mm256_unpacklo_pd(r0, r1), _mm256_unpackhi_pd(r0, r1));
+        let (t2, t3) = (_mm256_unpacklo_pd(r2, r3), _mm256_unpackhi_pd(r2, r3));
+        let c0 = _mm256_permute2f128_pd::<0x20>(t0, t2);
+        let c1 = _mm256_permute2f128_pd::<0x20>(t1, t3);
+        let c2 = _mm256_permute2f128_pd::<0x31>(t0, t2);
+        let c3 = _mm256_permute2f128_pd::<0x31>(t1, t3);
+        let (add, mul) = (_mm256_add_pd, _mm256_mul_pd);
+        let mut value = add(c0, mul(t, add(c1, mul(t, add(c2, mul(t, c3))))));
+        let two_c2 = mul(_mm256_set1_pd(2.0), c2);
+        let three_t = mul(_mm256_set1_pd(3.0), t);
+        let mut slope = mul(add(c1, mul(t, add(two_c2, mul(three_t, c3)))), inv_h);
+        // Straight lines outside the domain (the low side first, as in `eval`).
+        let high = _mm256_cmp_pd::<_CMP_GE_OQ>(xv, _mm256_set1_pd(self.hi));
+        let high_value = add(
+            _mm256_set1_pd(self.high.0),
+            mul(_mm256_set1_pd(self.high.1), _mm256_sub_pd(xv, _mm256_set1_pd(self.hi))),
+        );
+        value = _mm256_blendv_pd(value, high_value, high);
+        slope = _mm256_blendv_pd(slope, _mm256_set1_pd(self.high.1), high);
+        let low = _mm256_cmp_pd::<_CMP_LE_OQ>(xv, _mm256_set1_pd(self.lo));
+        let low_value = add(
+            _mm256_set1_pd(self.low.0),
+            mul(_mm256_set1_pd(self.low.1), _mm256_sub_pd(xv, _mm256_set1_pd(self.lo))),
+        );
+        value = _mm256_blendv_pd(value, low_value, low);
+        slope = _mm256_blendv_pd(slope, _mm256_set1_pd(self.low.1), low);
+        let (mut v, mut d) = ([0.0; 4], [0.0; 4]);
+        _mm256_storeu_pd(v.as_mut_ptr(), value);
+        _mm256_storeu_pd(d.as_mut_ptr(), slope);
+        (v, d)
+    }
+}
+
 /// The four curves' tables, built on first use.
 struct Tables {
     active: HermiteTable,
@@ -738,7 +813,7 @@ pub fn tendon_parts_batch(p: &MuscleArrays, l_mt: &[f64], v_mt: &[f64], out: &mu
         unsafe { tendon_parts_batch_avx(p, l_mt, v_mt, out) };
         return;
     }
-    tendon_parts_batch_inline(p, l_mt, v_mt, out);
+    tendon_parts_batch_inline(p, l_mt, v_mt, out, |table, x| x.map(|x| table.eval(x)));
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -749,7 +824,18 @@ unsafe fn tendon_parts_batch_avx(
     v_mt: &[f64],
     out: &mut [TendonParts],
 ) {
-    tendon_parts_batch_inline(p, l_mt, v_mt, out);
+    // SAFETY (of the closure): this function only runs where the CPU has AVX.
+    let lookup = |table: &HermiteTable, x: &[f64; BATCH]| unsafe {
+        let mut y = [(0.0, 0.0); BATCH];
+        for (xs, ys) in x.chunks_exact(4).zip(y.chunks_exact_mut(4)) {
+            let (v, d) = table.eval4_avx(xs.try_into().expect("four"));
+            for i in 0..4 {
+                ys[i] = (v[i], d[i]);
+            }
+        }
+        y
+    };
+    tendon_parts_batch_inline(p, l_mt, v_mt, out, lookup);
 }
 
 #[inline(always)]
@@ -758,6 +844,7 @@ fn tendon_parts_batch_inline(
     l_mt: &[f64],
     v_mt: &[f64],
     out: &mut [TendonParts],
+    lookup: impl Fn(&HermiteTable, &[f64; BATCH]) -> [(f64, f64); BATCH],
 ) {
     let n = out.len();
     let full = n - n % BATCH;
@@ -791,14 +878,11 @@ fn tendon_parts_batch_inline(
             vn[i] = v[i] * cos_a[i] * vscale[i];
         }
         // The look-ups (for a slack muscle too: its result is discarded below).
-        let mut fl = [(0.0, 0.0); BATCH];
-        let mut fv = [(0.0, 0.0); BATCH];
-        let mut fpe = [(0.0, 0.0); BATCH];
-        for i in 0..BATCH {
-            fl[i] = t.active.eval(ln[i]);
-            fv[i] = t.velocity.eval(vn[i]);
-            fpe[i] = t.passive.eval(ln[i]);
-        }
+        let (fl, fv, fpe) = (
+            lookup(&t.active, &ln),
+            lookup(&t.velocity, &vn),
+            lookup(&t.passive, &ln),
+        );
         for i in 0..BATCH {
             out[start + i] = if along[i] <= 0.0 {
                 TendonParts {
