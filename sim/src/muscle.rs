@@ -316,6 +316,7 @@ impl BezierCurve {
             base: 0.0,
             last: 0,
             first_f: 0.0,
+            last_f: 0.0,
         }; MAX_SEGMENTS];
         let mut coef = Vec::new();
         for (i, s) in self.segments.iter().enumerate() {
@@ -349,6 +350,7 @@ impl BezierCurve {
                 base: first as f64 - a * inv_h,
                 last: i32::try_from(first + pieces - 1).expect("table size"),
                 first_f: first as f64,
+                last_f: (first + pieces - 1) as f64,
             };
             coef.extend_from_slice(&local);
         }
@@ -359,6 +361,7 @@ impl BezierCurve {
             low: self.eval(lo),
             high: self.eval(hi),
             segments,
+            used: self.segments.len(),
             coef,
         }
     }
@@ -410,6 +413,8 @@ struct TableSegment {
     last: i32,
     /// Index of the first piece, as a float.
     first_f: f64,
+    /// `last` as a float.
+    last_f: f64,
 }
 
 /// A curve as cubic Hermite pieces on knots uniform within each Bezier segment, straight lines
@@ -423,6 +428,8 @@ pub struct HermiteTable {
     /// Value and slope at `hi`.
     high: (f64, f64),
     segments: [TableSegment; MAX_SEGMENTS],
+    /// Segments in use (the rest have an infinite end and are never chosen).
+    used: usize,
     /// `[c0, c1, c2, c3]` of `c0 + c1 t + c2 t^2 + c3 t^3`, t in [0, 1] across a piece.
     coef: Vec<[f64; 4]>,
 }
@@ -485,28 +492,32 @@ impl HermiteTable {
             _mm256_set1_pd(g0.inv_h),
             _mm256_set1_pd(g0.base),
             _mm256_set1_pd(g0.first_f),
-            _mm256_set1_pd(f64::from(g0.last)),
+            _mm256_set1_pd(g0.last_f),
         );
         // Segment i where x lies above the end of segment i - 1 (the ends ascend).
-        for i in 1..MAX_SEGMENTS {
+        for i in 1..self.used {
             let above = _mm256_cmp_pd::<_CMP_GT_OQ>(xv, _mm256_set1_pd(self.segments[i - 1].end));
             let g = &self.segments[i];
             inv_h = _mm256_blendv_pd(inv_h, _mm256_set1_pd(g.inv_h), above);
             base = _mm256_blendv_pd(base, _mm256_set1_pd(g.base), above);
             first = _mm256_blendv_pd(first, _mm256_set1_pd(g.first_f), above);
-            last = _mm256_blendv_pd(last, _mm256_set1_pd(f64::from(g.last)), above);
+            last = _mm256_blendv_pd(last, _mm256_set1_pd(g.last_f), above);
         }
         // `max` returns its second operand when the first is NaN, as f64::max does.
         let r = _mm256_max_pd(_mm256_add_pd(_mm256_mul_pd(xv, inv_h), base), first);
         let k = _mm256_min_pd(_mm256_round_pd::<_MM_FROUND_TO_ZERO>(r), last);
         let t = _mm256_sub_pd(r, k);
-        let mut idx = [0i32; 4];
-        _mm_storeu_si128(idx.as_mut_ptr().cast(), _mm256_cvttpd_epi32(k));
-        let row = |i: usize| {
-            let c = &self.coef[idx[i] as usize];
+        let ki = _mm256_cvttpd_epi32(k);
+        let row = |i: i32| {
+            let c = &self.coef[i as usize];
             _mm256_loadu_pd(c.as_ptr())
         };
-        let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
+        let (r0, r1, r2, r3) = (
+            row(_mm_cvtsi128_si32(ki)),
+            row(_mm_extract_epi32::<1>(ki)),
+            row(_mm_extract_epi32::<2>(ki)),
+            row(_mm_extract_epi32::<3>(ki)),
+        );
         let (t0, t1) = (_mm256_unpacklo_pd(r0, r1), _mm256_unpackhi_pd(r0, r1));
         let (t2, t3) = (_mm256_unpacklo_pd(r2, r3), _mm256_unpackhi_pd(r2, r3));
         let c0 = _mm256_permute2f128_pd::<0x20>(t0, t2);
@@ -813,7 +824,13 @@ pub fn tendon_parts_batch(p: &MuscleArrays, l_mt: &[f64], v_mt: &[f64], out: &mu
         unsafe { tendon_parts_batch_avx(p, l_mt, v_mt, out) };
         return;
     }
-    tendon_parts_batch_inline(p, l_mt, v_mt, out, |table, x| x.map(|x| table.eval(x)));
+    tendon_parts_batch_inline(p, l_mt, v_mt, out, |table, x| {
+        let (mut v, mut d) = ([0.0; BATCH], [0.0; BATCH]);
+        for i in 0..BATCH {
+            (v[i], d[i]) = table.eval(x[i]);
+        }
+        (v, d)
+    });
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -826,14 +843,13 @@ unsafe fn tendon_parts_batch_avx(
 ) {
     // SAFETY (of the closure): this function only runs where the CPU has AVX.
     let lookup = |table: &HermiteTable, x: &[f64; BATCH]| unsafe {
-        let mut y = [(0.0, 0.0); BATCH];
-        for (xs, ys) in x.chunks_exact(4).zip(y.chunks_exact_mut(4)) {
-            let (v, d) = table.eval4_avx(xs.try_into().expect("four"));
-            for i in 0..4 {
-                ys[i] = (v[i], d[i]);
-            }
+        let (mut v, mut d) = ([0.0; BATCH], [0.0; BATCH]);
+        for i in (0..BATCH).step_by(4) {
+            let (vi, di) = table.eval4_avx(x[i..i + 4].try_into().expect("four"));
+            v[i..i + 4].copy_from_slice(&vi);
+            d[i..i + 4].copy_from_slice(&di);
         }
-        y
+        (v, d)
     };
     tendon_parts_batch_inline(p, l_mt, v_mt, out, lookup);
 }
@@ -844,7 +860,7 @@ fn tendon_parts_batch_inline(
     l_mt: &[f64],
     v_mt: &[f64],
     out: &mut [TendonParts],
-    lookup: impl Fn(&HermiteTable, &[f64; BATCH]) -> [(f64, f64); BATCH],
+    lookup: impl Fn(&HermiteTable, &[f64; BATCH]) -> ([f64; BATCH], [f64; BATCH]),
 ) {
     let n = out.len();
     let full = n - n % BATCH;
@@ -890,7 +906,7 @@ fn tendon_parts_batch_inline(
                     ..TendonParts::default()
                 }
             } else {
-                let ((fl, dfl), (fv, dfv), (fpe, dfpe)) = (fl[i], fv[i], fpe[i]);
+                let (fl, dfl, fv, dfv, fpe, dfpe) = (fl.0[i], fl.1[i], fv.0[i], fv.1[i], fpe.0[i], fpe.1[i]);
                 let (cos_a, dcos) = (cos_a[i], dcos[i]);
                 let dln = cos_a * inv_lopt[i];
                 let dvn_dl = v[i] * vscale[i] * dcos;
