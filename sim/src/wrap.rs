@@ -56,34 +56,58 @@ fn wrap_circle(
             Some(_) => {}
         }
     }
+    // Tangent directions without trigonometry: from P (at distance lp) the tangent points lie at
+    // the angle acos(r / lp) either side of P's direction, i.e. P's direction turned by the
+    // rotation (cos, sin) = (r / lp, sqrt(1 - (r / lp)^2)); likewise for Q.
     let (lp, lq) = (lp2.sqrt(), lq2.sqrt());
-    let (ap, aq) = (p.y.atan2(p.x), q.y.atan2(q.x));
-    let (bp, bq) = ((r / lp).acos(), (r / lq).acos());
-    let two_pi = std::f64::consts::TAU;
-    // Counter-clockwise (increasing angle) and clockwise candidates.
+    let (ph, qh) = (p / lp, q / lq);
+    let (cp, cq) = (r / lp, r / lq);
+    let (sp, sq) = (
+        (1.0 - cp * cp).max(0.0).sqrt(),
+        (1.0 - cq * cq).max(0.0).sqrt(),
+    );
+    let perp = |v: Vector2<f64>| Vector2::new(-v.y, v.x);
+    let turn = |v: Vector2<f64>, c: f64, s: f64| v * c + perp(v) * s;
+    // Counter-clockwise (increasing angle) and clockwise candidates: (t1, t2, arc angle), the arc
+    // running counter-clockwise from t1 to t2, or clockwise.
     let ccw = {
-        let (t1, t2) = (ap + bp, aq - bq);
-        (t1, t2, (t2 - t1).rem_euclid(two_pi))
+        let (t1, t2) = (turn(ph, cp, sp), turn(qh, cq, -sq));
+        (t1, t2, ccw_angle(&t1, &t2))
     };
     let cw = {
-        let (t1, t2) = (ap - bp, aq + bq);
-        (t1, t2, (t1 - t2).rem_euclid(two_pi))
+        let (t1, t2) = (turn(ph, cp, -sp), turn(qh, cq, sq));
+        (t1, t2, ccw_angle(&t2, &t1))
     };
     let pick_ccw = match side {
         Some(s) => {
             // The side whose arc midpoint points more towards the side point.
-            let mid_ccw = ccw.0 + 0.5 * ccw.2;
-            let mid_cw = cw.0 - 0.5 * cw.2;
-            let dccw = s.x * mid_ccw.cos() + s.y * mid_ccw.sin();
-            let dcw = s.x * mid_cw.cos() + s.y * mid_cw.sin();
-            dccw >= dcw
+            let (sin_c, cos_c) = (0.5 * ccw.2).sin_cos();
+            let (sin_w, cos_w) = (0.5 * cw.2).sin_cos();
+            let dccw = s.dot(&turn(ccw.0, cos_c, sin_c));
+            let dcw = s.dot(&turn(cw.0, cos_w, -sin_w));
+            // A tie (both midpoints equally towards the side point, up to rounding) goes to the
+            // shorter arc.
+            if (dccw - dcw).abs() <= 1e-12 * s.norm() {
+                ccw.2 <= cw.2
+            } else {
+                dccw > dcw
+            }
         }
         None => ccw.2 <= cw.2,
     };
-    let (a1, a2, arc) = if pick_ccw { ccw } else { cw };
-    let t1 = Vector2::new(r * a1.cos(), r * a1.sin());
-    let t2 = Vector2::new(r * a2.cos(), r * a2.sin());
+    let (u1, u2, arc) = if pick_ccw { ccw } else { cw };
+    let (t1, t2) = (u1 * r, u2 * r);
     Some((t1, t2, arc))
+}
+
+/// The counter-clockwise angle from direction `a` to direction `b`, in [0, 2 pi).
+fn ccw_angle(a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
+    let t = (a.x * b.y - a.y * b.x).atan2(a.dot(b));
+    if t < 0.0 {
+        t + std::f64::consts::TAU
+    } else {
+        t
+    }
 }
 
 /// Wrap the segment P-Q over an infinite cylinder of radius `r` about the local z axis.
