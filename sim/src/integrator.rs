@@ -307,14 +307,20 @@ fn assemble_elastic_stiffness(
     let h2 = params.timestep * params.timestep;
     let nv = model.nv();
     let mut add_block = |rk: usize, ck: usize, k: &Matrix6<f64>| {
+        // Rows of K as contiguous columns of its transpose (nalgebra stores by column).
+        let kt = k.transpose();
+        let uc: &[f64; 6] = u0[6 * ck..6 * ck + 6].try_into().expect("six");
         for i in 0..6 {
             let r = 6 * rk + i;
+            let krow: &[f64; 6] = kt.as_slice()[6 * i..6 * i + 6].try_into().expect("six");
+            let hk: [f64; 6] = std::array::from_fn(|j| h2 * krow[j]);
+            let arow: &mut [f64; 6] = (&mut a[r * nv + 6 * ck..r * nv + 6 * ck + 6])
+                .try_into()
+                .expect("six");
             let mut acc = 0.0;
             for j in 0..6 {
-                let col = 6 * ck + j;
-                let kij = k[(i, j)];
-                a[r * nv + col] -= h2 * kij;
-                acc += h2 * kij * u0[col];
+                arow[j] -= hk[j];
+                acc += hk[j] * uc[j];
             }
             rhs[r] += acc;
         }
