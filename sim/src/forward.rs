@@ -175,8 +175,12 @@ fn muscle_forces(model: &Model, data: &mut Data) {
         let mut mask = data.touched[m];
         while mask != 0 {
             let b = 6 * mask.trailing_zeros() as usize;
-            for k in b..b + 6 {
-                ldot += row[k] * u[k];
+            let (r6, u6): (&[f64; 6], &[f64; 6]) = (
+                row[b..b + 6].try_into().expect("six"),
+                u[b..b + 6].try_into().expect("six"),
+            );
+            for k in 0..6 {
+                ldot += r6[k] * u6[k];
             }
             mask &= mask - 1;
         }

@@ -579,15 +579,18 @@ unsafe fn pair_block_avx(
     oj: usize,
 ) -> [[f64; 6]; 6] {
     use std::arch::x86_64::*;
+    let nm = weight.len();
+    assert!(jac.len() >= nm * nv && oi + 6 <= nv && oj + 6 <= nv);
     let mut lo = [_mm256_setzero_pd(); 6];
     let mut hi = [_mm_setzero_pd(); 6];
     for &m in list {
-        let row = &jac[m * nv..(m + 1) * nv];
-        let ri: &[f64; 6] = row[oi..oi + 6].try_into().expect("six");
-        let rj: &[f64; 6] = row[oj..oj + 6].try_into().expect("six");
-        // SAFETY: rj holds six values: four from rj[0], two from rj[4].
-        let (rl, rh) = (_mm256_loadu_pd(rj.as_ptr()), _mm_loadu_pd(rj[4..].as_ptr()));
-        let w = weight[m];
+        assert!(m < nm);
+        // SAFETY: m < nm, so entries m nv + oi .. m nv + oi + 6 (and oj) lie within jac
+        // (checked above), and weight[m] exists.
+        let ri = &*jac.as_ptr().add(m * nv + oi).cast::<[f64; 6]>();
+        let rj = jac.as_ptr().add(m * nv + oj);
+        let (rl, rh) = (_mm256_loadu_pd(rj), _mm_loadu_pd(rj.add(4)));
+        let w = *weight.get_unchecked(m);
         for k in 0..6 {
             let b = _mm256_set1_pd(w * ri[k]);
             lo[k] = _mm256_add_pd(lo[k], _mm256_mul_pd(b, rl));
