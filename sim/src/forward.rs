@@ -39,6 +39,25 @@ pub fn muscle_arrays(model: &Model) -> MuscleArrays<'_> {
 
 /// Recompute muscle paths, lengths, length Jacobians and touched-body masks from `data.poses`.
 pub fn path_update(model: &Model, data: &mut Data) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above).
+        unsafe { path_update_avx(model, data) };
+        return;
+    }
+    path_update_inline(model, data);
+}
+
+/// [`path_update`] built for AVX (the same operations; wider registers and three-operand
+/// instructions, so fewer of them).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn path_update_avx(model: &Model, data: &mut Data) {
+    path_update_inline(model, data);
+}
+
+#[inline(always)]
+fn path_update_inline(model: &Model, data: &mut Data) {
     let nv = model.nv();
     data.force_map.update(model, &data.poses);
     for m in 0..model.num_muscles() {
