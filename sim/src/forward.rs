@@ -5,8 +5,8 @@ use nalgebra::Vector3;
 
 use crate::data::Data;
 use crate::model::file::TendonModel;
-use crate::muscle::{compliant_tendon_parts, tendon_parts_batch, MuscleArrays, MuscleParams};
 use crate::model::PathElement;
+use crate::muscle::{compliant_tendon_parts, tendon_parts_batch, MuscleArrays, MuscleParams};
 use crate::path::{compute_path, Link};
 use crate::Model;
 

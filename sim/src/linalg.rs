@@ -118,7 +118,7 @@ fn lu_factor_padded_with(
     pivot_row: &mut [f64],
     update: impl Fn(&mut [f64], &[f64], f64),
 ) -> bool {
-    assert!(stride % 4 == 0 && stride >= n && a.len() >= n * stride && pivot_row.len() >= stride);
+    assert!(stride & 3 == 0 && stride >= n && a.len() >= n * stride && pivot_row.len() >= stride);
     for k in 0..n {
         let mut p = k;
         let mut best = a[k * stride + k].abs();

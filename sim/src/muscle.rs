@@ -533,14 +533,20 @@ impl HermiteTable {
         let high = _mm256_cmp_pd::<_CMP_GE_OQ>(xv, _mm256_set1_pd(self.hi));
         let high_value = add(
             _mm256_set1_pd(self.high.0),
-            mul(_mm256_set1_pd(self.high.1), _mm256_sub_pd(xv, _mm256_set1_pd(self.hi))),
+            mul(
+                _mm256_set1_pd(self.high.1),
+                _mm256_sub_pd(xv, _mm256_set1_pd(self.hi)),
+            ),
         );
         value = _mm256_blendv_pd(value, high_value, high);
         slope = _mm256_blendv_pd(slope, _mm256_set1_pd(self.high.1), high);
         let low = _mm256_cmp_pd::<_CMP_LE_OQ>(xv, _mm256_set1_pd(self.lo));
         let low_value = add(
             _mm256_set1_pd(self.low.0),
-            mul(_mm256_set1_pd(self.low.1), _mm256_sub_pd(xv, _mm256_set1_pd(self.lo))),
+            mul(
+                _mm256_set1_pd(self.low.1),
+                _mm256_sub_pd(xv, _mm256_set1_pd(self.lo)),
+            ),
         );
         value = _mm256_blendv_pd(value, low_value, low);
         slope = _mm256_blendv_pd(slope, _mm256_set1_pd(self.low.1), low);
@@ -906,7 +912,8 @@ fn tendon_parts_batch_inline(
                     ..TendonParts::default()
                 }
             } else {
-                let (fl, dfl, fv, dfv, fpe, dfpe) = (fl.0[i], fl.1[i], fv.0[i], fv.1[i], fpe.0[i], fpe.1[i]);
+                let (fl, dfl, fv, dfv, fpe, dfpe) =
+                    (fl.0[i], fl.1[i], fv.0[i], fv.1[i], fpe.0[i], fpe.1[i]);
                 let (cos_a, dcos) = (cos_a[i], dcos[i]);
                 let dln = cos_a * inv_lopt[i];
                 let dvn_dl = v[i] * vscale[i] * dcos;
