@@ -751,3 +751,56 @@ pub fn step_in_range(model: &Model, params: &SimParams, data: &mut Data) -> Opti
     data.divergence = check_divergence(model, params, data);
     data.divergence
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The muscles' part of the system, by pairs of reachable blocks, against the dense sum
+    /// `sum_m w_m j_m j_m^T` over whole rows, at bent postures with varied activations; and every
+    /// touched block within its muscle's reach.
+    #[test]
+    fn muscle_blocks_match_the_dense_sum() {
+        let model = crate::model::builtin::load("lumbar-spine").expect("model");
+        let params = SimParams::with_timestep(model.timestep);
+        let mut data = Data::new(&model);
+        let (nm, nv, h) = (model.num_muscles(), model.nv(), params.timestep);
+        for s in 0..40 {
+            let e: Vec<f64> = (0..nm)
+                .map(|m| ((m * 37 + s * 11) % 23) as f64 / 22.0)
+                .collect();
+            step(&model, &params, &mut data, &e).expect("step");
+            assert!(data.divergence.is_none());
+            for m in 0..nm {
+                assert_eq!(data.touched[m] & !data.reach[m], 0, "muscle {m}");
+            }
+            if s % 10 != 9 {
+                continue;
+            }
+            let (mut a, mut q, mut rhs) = (vec![0.0; nv * nv], vec![0.0; nv], vec![0.0; nv]);
+            assemble_muscles(&model, h, &mut data, &mut a, &mut q, &mut rhs);
+            let mut dense = vec![0.0; nv * nv];
+            let mut scale = 0.0f64;
+            for m in 0..nm {
+                let act = data.activation[m];
+                let parts = &data.muscle_parts[m];
+                let w = h * parts.force_dv(act) + h * h * parts.force_dl(act);
+                let row = &data.length_jacobian[m * nv..(m + 1) * nv];
+                for r in 0..nv {
+                    for c in 0..nv {
+                        dense[r * nv + c] += w * row[r] * row[c];
+                        scale = scale.max(dense[r * nv + c].abs());
+                    }
+                }
+            }
+            for i in 0..nv * nv {
+                assert!((a[i] - dense[i]).abs() <= 1e-12 * scale, "entry {i}");
+            }
+            for r in 0..nv {
+                for c in 0..nv {
+                    assert_eq!(a[r * nv + c], a[c * nv + r], "symmetric");
+                }
+            }
+        }
+    }
+}

@@ -55,8 +55,10 @@ pub fn padded_stride(n: usize) -> usize {
 }
 
 /// [`lu_factor`] of the `n x n` matrix stored row-major with row stride `stride` (a multiple of
-/// four, at least `n`; the padding columns must be zero), with the same result bit for bit: every
-/// entry right of the pivot gets the same single multiply-subtract. The row updates run over
+/// four, at least `n`; the padding columns must be zero), with the same result: every entry
+/// right of the pivot gets the same single multiply-subtract, so U and the solutions are the same
+/// bits (only an exactly zero multiplier of L can come out as -0 instead of +0, which changes no
+/// sum). The row updates run over
 /// whole aligned groups of four columns, the columns left of the pivot multiplied by zeros from a
 /// copy of the pivot row (`pivot_row`, `stride` long), so that they vectorize without a scalar
 /// head or tail.
@@ -307,6 +309,55 @@ mod tests {
         for i in 0..n {
             assert!((b[i] - x[i]).abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn padded_factorization_is_bit_identical_to_the_plain_one() {
+        // Sizes around multiples of four, dense pseudo-random entries with pivoting and zeros.
+        let mut seed = 12345u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        for n in [1, 3, 4, 5, 7, 8, 9, 30, 33] {
+            let a0: Vec<f64> = (0..n * n)
+                .map(|i| if i % 13 == 5 { 0.0 } else { next() })
+                .collect();
+            let b0: Vec<f64> = (0..n).map(|_| next()).collect();
+            let (mut a, mut piv, mut b) = (a0.clone(), vec![0; n], b0.clone());
+            assert!(lu_factor(&mut a, n, &mut piv));
+            lu_solve(&a, n, &piv, &mut b);
+            let stride = padded_stride(n);
+            let mut ap = vec![0.0; n * stride];
+            for r in 0..n {
+                ap[r * stride..r * stride + n].copy_from_slice(&a0[r * n..(r + 1) * n]);
+            }
+            let (mut pp, mut row, mut bp) = (vec![0; n], vec![0.0; stride], b0.clone());
+            assert!(lu_factor_padded(&mut ap, n, stride, &mut pp, &mut row));
+            lu_solve_padded(&ap, n, stride, &pp, &mut bp);
+            assert_eq!(piv, pp, "n = {n}");
+            for r in 0..n {
+                for c in 0..n {
+                    // Equal values; an exactly zero multiplier may differ in the sign of zero.
+                    assert_eq!(a[r * n + c], ap[r * stride + c], "n = {n}");
+                }
+                for c in n..stride {
+                    assert_eq!(ap[r * stride + c], 0.0, "padding stays zero");
+                }
+            }
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&b), bits(&bp), "n = {n}");
+        }
+        let mut singular = vec![1.0, 2.0, 0.0, 0.0, 2.0, 4.0, 0.0, 0.0];
+        assert!(!lu_factor_padded(
+            &mut singular,
+            2,
+            4,
+            &mut [0; 2],
+            &mut [0.0; 4]
+        ));
     }
 
     #[test]

@@ -1077,6 +1077,103 @@ pub fn compliant_tendon_parts(p: &MuscleParams, l_mt: f64, v_mt: f64, a: f64) ->
 mod tests {
     use super::*;
 
+    /// Abscissae for the look-up checks: a dense grid across and beyond each curve's domain,
+    /// every segment end and knot with its neighbouring floats, and NaN.
+    fn probe_points(t: &HermiteTable) -> Vec<f64> {
+        let (lo, hi) = (t.lo, t.hi);
+        let mut xs: Vec<f64> = (0..=4000)
+            .map(|i| lo - 0.2 * (hi - lo) + 1.4 * (hi - lo) * i as f64 / 4000.0)
+            .collect();
+        for g in &t.segments[..t.used] {
+            for x in [g.end, (g.first_f - g.base) / g.inv_h, lo, hi] {
+                if x.is_finite() {
+                    xs.extend([
+                        x,
+                        f64::from_bits(x.to_bits() + 1),
+                        f64::from_bits(x.to_bits() - 1),
+                    ]);
+                }
+            }
+        }
+        xs.push(f64::NAN);
+        xs
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn four_lane_look_up_is_bit_identical_to_eval() {
+        if !std::arch::is_x86_feature_detected!("avx") {
+            return;
+        }
+        let t = tables();
+        for table in [&t.active, &t.passive, &t.velocity, &t.tendon] {
+            let xs = probe_points(table);
+            for chunk in xs.chunks(4) {
+                let mut x = [0.5; 4];
+                x[..chunk.len()].copy_from_slice(chunk);
+                // SAFETY: the CPU has AVX (checked above); eval4_avx needs nothing else.
+                let (v, d) = unsafe { eval4_in_avx(table, &x) };
+                for i in 0..4 {
+                    let (ve, de) = table.eval(x[i]);
+                    assert_eq!(v[i].to_bits(), ve.to_bits(), "value at {}", x[i]);
+                    assert_eq!(d[i].to_bits(), de.to_bits(), "slope at {}", x[i]);
+                }
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    unsafe fn eval4_in_avx(t: &HermiteTable, x: &[f64; 4]) -> ([f64; 4], [f64; 4]) {
+        t.eval4_avx(x)
+    }
+
+    #[test]
+    fn batch_is_bit_identical_to_one_muscle_at_a_time() {
+        // 37 muscles (four batches of eight and a tail), slack and stretched, shortening and
+        // lengthening, some beyond the curves' domains.
+        let n = 37;
+        let f = |i: usize, a: f64, b: f64| a + (b - a) * ((i * 7919 % 97) as f64 / 96.0);
+        let max_force: Vec<f64> = (0..n).map(|i| f(i, 20.0, 400.0)).collect();
+        let lopt: Vec<f64> = (0..n).map(|i| f(i + 3, 0.02, 0.15)).collect();
+        let slack: Vec<f64> = (0..n).map(|i| f(i + 5, 0.0, 0.12)).collect();
+        let height: Vec<f64> = (0..n)
+            .map(|i| lopt[i] * f(i + 11, 0.0, 0.4).sin())
+            .collect();
+        let arrays = MuscleArrays {
+            max_force: &max_force,
+            optimal_fiber_length: &lopt,
+            tendon_slack_length: &slack,
+            fiber_height: &height,
+            vmax: 10.0,
+        };
+        let l_mt: Vec<f64> = (0..n)
+            .map(|i| slack[i] + lopt[i] * f(i + 17, -0.3, 2.2))
+            .collect();
+        let v_mt: Vec<f64> = (0..n).map(|i| lopt[i] * f(i + 23, -14.0, 14.0)).collect();
+        let mut out = vec![TendonParts::default(); n];
+        tendon_parts_batch(&arrays, &l_mt, &v_mt, &mut out);
+        let bits = |p: &TendonParts| {
+            [
+                p.gain,
+                p.passive,
+                p.gain_dl,
+                p.gain_dv,
+                p.passive_dl,
+                p.fiber_length,
+            ]
+            .map(f64::to_bits)
+        };
+        for m in 0..n {
+            let one = tendon_parts(&arrays.get(m), l_mt[m], v_mt[m]);
+            assert_eq!(bits(&out[m]), bits(&one), "muscle {m}");
+        }
+        assert!(
+            out.iter().any(|p| p.gain == 0.0 && p.passive == 0.0),
+            "a slack muscle"
+        );
+    }
+
     #[test]
     fn analytic_derivatives_match_finite_differences() {
         let p = MuscleParams {
