@@ -89,7 +89,7 @@ fn path_update_inline(model: &Model, data: &mut Data) {
             if n < 1e-12 {
                 continue;
             }
-            let u: Vector3<f64> = d / n;
+            let u: Vector3<f64> = d * (1.0 / n);
             data.force_map.add(model, b.body, &b.position, &u, row);
             data.force_map.add(model, a.body, &a.position, &(-u), row);
         }
@@ -147,7 +147,7 @@ fn straight_path(
         if a.body == b.body || n < 1e-12 {
             continue;
         }
-        let u: Vector3<f64> = d / n;
+        let u: Vector3<f64> = d * (1.0 / n);
         force_map.add(model, b.body, &b.position, &u, row);
         force_map.add(model, a.body, &a.position, &(-u), row);
     }
