@@ -77,9 +77,16 @@ pub fn lu_factor_padded(
         // SAFETY: the CPU supports AVX (checked just above).
         return unsafe { lu_factor_padded_avx(a, n, stride, piv, pivot_row) };
     }
-    lu_factor_padded_with(a, n, stride, piv, pivot_row, |row, tail, f| {
-        for (x, y) in row.iter_mut().zip(tail) {
-            *x -= f * y;
+    lu_factor_padded_with(a, n, stride, piv, pivot_row, |rows, k, j0, inv, tail| {
+        for row in rows.chunks_exact_mut(stride) {
+            let f = row[k] * inv;
+            row[k] = f;
+            if f != 0.0 {
+                // Left of column k + 1 the pivot row copy is zero: x - f 0 = x.
+                for (x, y) in row[j0..].iter_mut().zip(tail) {
+                    *x -= f * y;
+                }
+            }
         }
     })
 }
@@ -94,23 +101,71 @@ unsafe fn lu_factor_padded_avx(
     pivot_row: &mut [f64],
 ) -> bool {
     use std::arch::x86_64::*;
-    lu_factor_padded_with(a, n, stride, piv, pivot_row, |row, tail, f| {
+    // `row -= f tail` over `len` (a multiple of four) entries from `xp`.
+    let one = |xp: *mut f64, yp: *const f64, len: usize, f: f64| {
         let fb = _mm256_set1_pd(f);
-        let len = row.len().min(tail.len()) & !3;
-        let (xp, yp) = (row.as_mut_ptr(), tail.as_ptr());
         let mut c = 0;
         while c < len {
-            // SAFETY: c + 4 <= len, which neither slice exceeds.
+            // SAFETY: c + 4 <= len, within the row and the tail (callers' bounds).
             let x = _mm256_loadu_pd(xp.add(c));
             let y = _mm256_loadu_pd(yp.add(c));
             _mm256_storeu_pd(xp.add(c), _mm256_sub_pd(x, _mm256_mul_pd(fb, y)));
             c += 4;
         }
+    };
+    lu_factor_padded_with(a, n, stride, piv, pivot_row, |rows, k, j0, inv, tail| {
+        let len = (stride - j0).min(tail.len()) & !3;
+        let nrows = rows.len() / stride;
+        let base = rows.as_mut_ptr();
+        let yp = tail.as_ptr();
+        let mut r = 0;
+        // Four rows at a time: each group of the pivot row loaded once for the four.
+        while r + 4 <= nrows {
+            // SAFETY: rows r..r + 4 lie within `rows` (r + 4 <= nrows), and k, j0 + len <=
+            // stride within each row.
+            let xp: [*mut f64; 4] = std::array::from_fn(|i| base.add((r + i) * stride));
+            let f: [f64; 4] = std::array::from_fn(|i| *xp[i].add(k) * inv);
+            for i in 0..4 {
+                *xp[i].add(k) = f[i];
+            }
+            if f.iter().all(|&x| x != 0.0) {
+                let fb = f.map(|x| _mm256_set1_pd(x));
+                let xp = xp.map(|p| p.add(j0));
+                let mut c = 0;
+                while c < len {
+                    let y = _mm256_loadu_pd(yp.add(c));
+                    for i in 0..4 {
+                        let x = _mm256_loadu_pd(xp[i].add(c));
+                        _mm256_storeu_pd(xp[i].add(c), _mm256_sub_pd(x, _mm256_mul_pd(fb[i], y)));
+                    }
+                    c += 4;
+                }
+            } else {
+                for i in 0..4 {
+                    if f[i] != 0.0 {
+                        one(xp[i].add(j0), yp, len, f[i]);
+                    }
+                }
+            }
+            r += 4;
+        }
+        while r < nrows {
+            // SAFETY: as above, for row r < nrows.
+            let xp = base.add(r * stride);
+            let f = *xp.add(k) * inv;
+            *xp.add(k) = f;
+            if f != 0.0 {
+                one(xp.add(j0), yp, len, f);
+            }
+            r += 1;
+        }
     })
 }
 
-/// [`lu_factor_padded`] with the row update `row -= f tail` (equal lengths, a multiple of four)
-/// supplied by the caller.
+/// [`lu_factor_padded`] with the elimination below the pivot supplied by the caller:
+/// `eliminate(rows, k, j0, inv, tail)` takes the rows below row k (`stride` apart), sets each
+/// row's entry k to its multiplier `f = row[k] inv` and, where f is not zero, subtracts `f tail`
+/// from the row's entries `j0..stride` (`tail`: the pivot row's, zero left of column k + 1).
 #[inline(always)]
 fn lu_factor_padded_with(
     a: &mut [f64],
@@ -118,7 +173,7 @@ fn lu_factor_padded_with(
     stride: usize,
     piv: &mut [usize],
     pivot_row: &mut [f64],
-    update: impl Fn(&mut [f64], &[f64], f64),
+    eliminate: impl Fn(&mut [f64], usize, usize, f64, &[f64]),
 ) -> bool {
     assert!(stride & 3 == 0 && stride >= n && a.len() >= n * stride && pivot_row.len() >= stride);
     for k in 0..n {
@@ -145,15 +200,13 @@ fn lu_factor_padded_with(
         let tail = &mut pivot_row[j0..stride];
         tail.copy_from_slice(&a[k * stride + j0..(k + 1) * stride]);
         tail[..k + 1 - j0].fill(0.0);
-        let tail = &pivot_row[j0..stride];
-        for row in a[(k + 1) * stride..n * stride].chunks_exact_mut(stride) {
-            let f = row[k] * inv;
-            row[k] = f;
-            if f != 0.0 {
-                // Left of column k + 1 the pivot row copy is zero: x - f 0 = x.
-                update(&mut row[j0..], tail, f);
-            }
-        }
+        eliminate(
+            &mut a[(k + 1) * stride..n * stride],
+            k,
+            j0,
+            inv,
+            &pivot_row[j0..stride],
+        );
     }
     true
 }
