@@ -56,9 +56,8 @@ pub fn padded_stride(n: usize) -> usize {
 
 /// [`lu_factor`] of the `n x n` matrix stored row-major with row stride `stride` (a multiple of
 /// four, at least `n`; the padding columns must be zero), with the same result: every entry
-/// right of the pivot gets the same single multiply-subtract, so U and the solutions are the same
-/// bits (only an exactly zero multiplier of L can come out as -0 instead of +0, which changes no
-/// sum). The row updates run over
+/// right of the pivot gets the same single multiply-subtract, so L and U are the same bits (only
+/// an exactly zero multiplier of L can come out as -0 instead of +0, which changes no sum). The row updates run over
 /// whole aligned groups of four columns, the columns left of the pivot multiplied by zeros from a
 /// copy of the pivot row (`pivot_row`, `stride` long), so that they vectorize without a scalar
 /// head or tail.
@@ -211,24 +210,18 @@ fn lu_factor_padded_with(
     true
 }
 
-/// [`lu_solve`] for a factorization from [`lu_factor_padded`] (row stride `stride`).
+/// [`lu_solve`] for a factorization from [`lu_factor_padded`] (row stride `stride`), each row's
+/// sum by [`dot`] (four partial sums; the same result as [`lu_solve`] up to rounding).
 pub fn lu_solve_padded(lu: &[f64], n: usize, stride: usize, piv: &[usize], b: &mut [f64]) {
     for k in 0..n {
         b.swap(k, piv[k]);
     }
     for i in 0..n {
-        let mut s = b[i];
-        for j in 0..i {
-            s -= lu[i * stride + j] * b[j];
-        }
-        b[i] = s;
+        b[i] -= dot(&lu[i * stride..i * stride + i], &b[..i]);
     }
     for i in (0..n).rev() {
-        let mut s = b[i];
-        for j in i + 1..n {
-            s -= lu[i * stride + j] * b[j];
-        }
-        b[i] = s / lu[i * stride + i];
+        let row = &lu[i * stride..i * stride + n];
+        b[i] = (b[i] - dot(&row[i + 1..], &b[i + 1..n])) / row[i];
     }
 }
 
@@ -365,7 +358,7 @@ mod tests {
     }
 
     #[test]
-    fn padded_factorization_is_bit_identical_to_the_plain_one() {
+    fn padded_factorization_matches_the_plain_one() {
         // Sizes around multiples of four, dense pseudo-random entries with pivoting and zeros.
         let mut seed = 12345u64;
         let mut next = || {
@@ -400,8 +393,10 @@ mod tests {
                     assert_eq!(ap[r * stride + c], 0.0, "padding stays zero");
                 }
             }
-            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&b), bits(&bp), "n = {n}");
+            let scale = b.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            for (x, y) in b.iter().zip(&bp) {
+                assert!((x - y).abs() <= 1e-12 * scale, "n = {n}: {x} vs {y}");
+            }
         }
         let mut singular = vec![1.0, 2.0, 0.0, 0.0, 2.0, 4.0, 0.0, 0.0];
         assert!(!lu_factor_padded(
