@@ -75,6 +75,9 @@ pub struct Data {
     pub(crate) reach: Vec<u64>,
     /// True when muscle m's path is points only (no wrap surface), `[n_muscles]`.
     pub(crate) points_only: Vec<bool>,
+    /// Per path slot of those muscles, the point's body and body coordinates (the model's path
+    /// elements, unpacked for the forward stage), `[path slots]`.
+    pub(crate) straight_points: Vec<(BodyId, Vector3<f64>)>,
 
     /// Scratch: system matrix, factored in place by `step` (`[nv * nv]`).
     pub(crate) system: Vec<f64>,
@@ -120,6 +123,14 @@ impl Data {
             total += max_points(model, m);
         }
         path_slot.push(total);
+        let mut straight_points = vec![(BodyId(0), Vector3::zeros()); total];
+        for m in 0..nm {
+            for (k, e) in model.muscles.path_of(m).iter().enumerate() {
+                if let crate::model::PathElement::Point { body, local } = e {
+                    straight_points[path_slot[m] + k] = (*body, *local);
+                }
+            }
+        }
         let poses = reference_poses(model);
         let mut data = Data {
             time: 0.0,
@@ -145,6 +156,7 @@ impl Data {
             length_jacobian: vec![0.0; nm * nv],
             touched: vec![0; nm],
             reach: (0..nm).map(|m| crate::path::reach_mask(model, m)).collect(),
+            straight_points,
             points_only: (0..nm)
                 .map(|m| {
                     (model.muscles.path_of(m).iter())

@@ -5,7 +5,7 @@ use nalgebra::Vector3;
 
 use crate::data::Data;
 use crate::model::file::TendonModel;
-use crate::model::PathElement;
+use crate::model::BodyId;
 use crate::muscle::{compliant_tendon_parts, tendon_parts_batch, MuscleArrays, MuscleParams};
 use crate::path::{compute_path, Link};
 use crate::Model;
@@ -68,7 +68,8 @@ fn path_update_inline(model: &Model, data: &mut Data) {
         for_blocks(reach, |b| row[b..b + 6].fill(0.0));
         let out = &mut data.path_points[start..end];
         if data.points_only[m] {
-            let length = straight_path(model, &data.poses, &data.force_map, m, out, row);
+            let points = &data.straight_points[start..end];
+            let length = straight_path(model, &data.poses, &data.force_map, points, out, row);
             data.path_count[m] = end - start;
             data.muscle_length[m] = length;
             data.touched[m] = touched_blocks(reach, row);
@@ -118,28 +119,20 @@ fn straight_path(
     model: &Model,
     poses: &[crate::kinematics::Pose],
     force_map: &crate::coords::ForceMap,
-    m: usize,
+    points: &[(BodyId, Vector3<f64>)],
     out: &mut [crate::path::PathPoint],
     row: &mut [f64],
 ) -> f64 {
-    let elems = model.muscles.path_of(m);
     let mut length = 0.0;
-    for (k, (e, slot)) in elems.iter().zip(out.iter_mut()).enumerate() {
-        let PathElement::Point { body, local } = *e else {
-            unreachable!("a path of points only")
-        };
-        let position = poses[body.0].point(&local);
+    let last = points.len() - 1;
+    for (k, (&(body, local), slot)) in points.iter().zip(out.iter_mut()).enumerate() {
         *slot = crate::path::PathPoint {
-            position,
+            position: poses[body.0].point(&local),
             body,
-            link: if k + 1 < elems.len() {
-                Link::Straight
-            } else {
-                Link::End
-            },
+            link: if k < last { Link::Straight } else { Link::End },
         };
     }
-    for k in 1..elems.len() {
+    for k in 1..points.len() {
         let (a, b) = (&out[k - 1], &out[k]);
         let d = b.position - a.position;
         let n = d.norm();
