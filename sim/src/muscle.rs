@@ -487,6 +487,16 @@ impl HermiteTable {
     pub unsafe fn eval4_avx(&self, x: &[f64; 4]) -> ([f64; 4], [f64; 4]) {
         use std::arch::x86_64::*;
         let xv = _mm256_loadu_pd(x.as_ptr());
+        // All four below the domain (e.g. fibers too short for passive force): the straight line
+        // alone, as `eval` computes it.
+        let low = _mm256_cmp_pd::<_CMP_LE_OQ>(xv, _mm256_set1_pd(self.lo));
+        if _mm256_movemask_pd(low) == 0b1111 {
+            let (mut v, d) = ([0.0; 4], [self.low.1; 4]);
+            for i in 0..4 {
+                v[i] = self.low.0 + self.low.1 * (x[i] - self.lo);
+            }
+            return (v, d);
+        }
         let g0 = &self.segments[0];
         let (mut inv_h, mut base, mut first, mut last) = (
             _mm256_set1_pd(g0.inv_h),
@@ -540,7 +550,6 @@ impl HermiteTable {
         );
         value = _mm256_blendv_pd(value, high_value, high);
         slope = _mm256_blendv_pd(slope, _mm256_set1_pd(self.high.1), high);
-        let low = _mm256_cmp_pd::<_CMP_LE_OQ>(xv, _mm256_set1_pd(self.lo));
         let low_value = add(
             _mm256_set1_pd(self.low.0),
             mul(
