@@ -1098,8 +1098,8 @@ mod tests {
                 if x.is_finite() {
                     xs.extend([
                         x,
-                        f64::from_bits(x.to_bits() + 1),
-                        f64::from_bits(x.to_bits() - 1),
+                        f64::from_bits(x.to_bits().wrapping_add(1)),
+                        f64::from_bits(x.to_bits().wrapping_sub(1)),
                     ]);
                 }
             }
