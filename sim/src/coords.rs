@@ -134,6 +134,12 @@ impl ForceMap {
         }
     }
 
+    /// World centre of mass of `body` at the poses of the last [`ForceMap::update`].
+    #[inline]
+    pub fn com(&self, body: BodyId) -> Vector3<f64> {
+        self.com[body.0]
+    }
+
     /// Recompute from `poses`.
     pub fn update(&mut self, model: &Model, poses: &[Pose]) {
         for (b, c) in self.com.iter_mut().enumerate() {

@@ -77,7 +77,7 @@ pub struct Data {
     pub(crate) points_only: Vec<bool>,
     /// Per path slot of those muscles, the point's body and body coordinates (the model's path
     /// elements, unpacked for the forward stage), `[path slots]`.
-    pub(crate) straight_points: Vec<(BodyId, Vector3<f64>)>,
+    pub(crate) straight_points: Vec<crate::forward::StraightPoint>,
 
     /// Scratch: system matrix, factored in place by `step` (`[nv * nv]`).
     pub(crate) system: Vec<f64>,
@@ -123,11 +123,13 @@ impl Data {
             total += max_points(model, m);
         }
         path_slot.push(total);
-        let mut straight_points = vec![(BodyId(0), Vector3::zeros()); total];
+        let mut straight_points =
+            vec![crate::forward::StraightPoint::new(model, BodyId(0), Vector3::zeros()); total];
         for m in 0..nm {
             for (k, e) in model.muscles.path_of(m).iter().enumerate() {
                 if let crate::model::PathElement::Point { body, local } = e {
-                    straight_points[path_slot[m] + k] = (*body, *local);
+                    straight_points[path_slot[m] + k] =
+                        crate::forward::StraightPoint::new(model, *body, *local);
                 }
             }
         }

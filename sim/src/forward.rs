@@ -60,26 +60,55 @@ unsafe fn path_update_avx(model: &Model, data: &mut Data) {
 fn path_update_inline(model: &Model, data: &mut Data) {
     let nv = model.nv();
     data.force_map.update(model, &data.poses);
-    for m in 0..model.num_muscles() {
-        let (start, end) = (data.path_slot[m], data.path_slot[m + 1]);
-        let row = &mut data.length_jacobian[m * nv..(m + 1) * nv];
+    // Each per-muscle array walked in step (no index checks in the loop).
+    let Data {
+        poses,
+        force_map,
+        path_points,
+        path_slot,
+        path_count,
+        muscle_length,
+        length_jacobian,
+        touched,
+        reach,
+        straight_points,
+        points_only,
+        ..
+    } = data;
+    let (poses, force_map) = (&poses[..], &*force_map);
+    let muscles = path_slot
+        .windows(2)
+        .zip(reach.iter())
+        .zip(points_only.iter())
+        .zip(touched.iter_mut())
+        .zip(muscle_length.iter_mut())
+        .zip(path_count.iter_mut())
+        .zip(length_jacobian.chunks_exact_mut(nv));
+    for (m, ((((((slots, &reach), &straight), touched), length), count), row)) in
+        muscles.enumerate()
+    {
+        let (start, end) = (slots[0], slots[1]);
         // Outside its reach the row is zero for good (never written).
-        let reach = data.reach[m];
         for_blocks(reach, |b| row[b..b + 6].fill(0.0));
-        let out = &mut data.path_points[start..end];
-        if data.points_only[m] {
-            let points = &data.straight_points[start..end];
-            let length = straight_path(model, &data.poses, &data.force_map, points, out, row);
-            data.path_count[m] = end - start;
-            data.muscle_length[m] = length;
-            data.touched[m] = touched_blocks(reach, row);
+        let out = &mut path_points[start..end];
+        if straight {
+            *length = straight_path(
+                model,
+                poses,
+                force_map,
+                &straight_points[start..end],
+                out,
+                row,
+            );
+            *count = end - start;
+            *touched = touched_blocks(reach, row);
             continue;
         }
-        let (count, length) = compute_path(model, &data.poses, m, out);
-        data.path_count[m] = count;
-        data.muscle_length[m] = length;
-        for i in start..start + count.saturating_sub(1) {
-            let (a, b) = (&data.path_points[i], &data.path_points[i + 1]);
+        let (n_points, path_length) = compute_path(model, poses, m, out);
+        *count = n_points;
+        *length = path_length;
+        for pair in out[..n_points].windows(2) {
+            let (a, b) = (&pair[0], &pair[1]);
             // A segment between two points of one rigid body pulls that body against itself:
             // its force and moment cancel exactly, so it adds nothing to the Jacobian.
             if a.link != Link::Straight || a.body == b.body {
@@ -91,10 +120,10 @@ fn path_update_inline(model: &Model, data: &mut Data) {
                 continue;
             }
             let u: Vector3<f64> = d * (1.0 / n);
-            data.force_map.add(model, b.body, &b.position, &u, row);
-            data.force_map.add(model, a.body, &a.position, &(-u), row);
+            force_map.add(model, b.body, &b.position, &u, row);
+            force_map.add(model, a.body, &a.position, &(-u), row);
         }
-        data.touched[m] = touched_blocks(reach, row);
+        *touched = touched_blocks(reach, row);
     }
 }
 
@@ -110,30 +139,78 @@ fn touched_blocks(reach: u64, row: &[f64]) -> u64 {
     mask
 }
 
+/// A point of a path of points only, unpacked for the forward stage (built once per model).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct StraightPoint {
+    /// The body it is fixed to.
+    pub body: BodyId,
+    /// Its position in body coordinates.
+    pub local: Vector3<f64>,
+    /// The body's first generalized velocity when it is dynamic, else `NO_DOF`.
+    pub dof: u32,
+    /// True when the body is kinematic (its forces go through `ForceMap::add`).
+    pub kinematic: bool,
+}
+
+/// [`StraightPoint::dof`] of a body without generalized velocities.
+pub(crate) const NO_DOF: u32 = u32::MAX;
+
+impl StraightPoint {
+    /// Point `local` on `body` of `model`.
+    pub(crate) fn new(model: &Model, body: BodyId, local: Vector3<f64>) -> Self {
+        let b = &model.bodies;
+        let dynamic = b.kind[body.0] == crate::model::BodyKind::Dynamic;
+        Self {
+            body,
+            local,
+            dof: match b.dof_index[body.0] {
+                Some(k) if dynamic => u32::try_from(6 * k).expect("dof index"),
+                _ => NO_DOF,
+            },
+            kinematic: b.kind[body.0] == crate::model::BodyKind::Kinematic,
+        }
+    }
+}
+
 /// For a muscle whose path is points only (no wrap surface): its path points into `out`, its
 /// length Jacobian added to `row` (zero on entry), and its length.
 /// One pass over the points, with the same arithmetic as [`compute_path`] followed by the
-/// segment loop of [`path_update`], so the same bits.
+/// segment loop of [`path_update`] and `ForceMap::add`, so the same bits.
 #[inline(always)]
 fn straight_path(
     model: &Model,
     poses: &[crate::kinematics::Pose],
     force_map: &crate::coords::ForceMap,
-    points: &[(BodyId, Vector3<f64>)],
+    points: &[StraightPoint],
     out: &mut [crate::path::PathPoint],
     row: &mut [f64],
 ) -> f64 {
     let mut length = 0.0;
     let last = points.len() - 1;
-    for (k, (&(body, local), slot)) in points.iter().zip(out.iter_mut()).enumerate() {
+    for (k, (p, slot)) in points.iter().zip(out.iter_mut()).enumerate() {
         *slot = crate::path::PathPoint {
-            position: poses[body.0].point(&local),
-            body,
+            position: poses[p.body.0].point(&p.local),
+            body: p.body,
             link: if k < last { Link::Straight } else { Link::End },
         };
     }
-    for k in 1..points.len() {
-        let (a, b) = (&out[k - 1], &out[k]);
+    let add = |p: &StraightPoint, r: &Vector3<f64>, f: &Vector3<f64>, row: &mut [f64]| {
+        if p.dof != NO_DOF {
+            let o = p.dof as usize;
+            let t = (r - force_map.com(p.body)).cross(f);
+            let qs: &mut [f64; 6] = (&mut row[o..o + 6]).try_into().expect("six");
+            qs[0] += f.x;
+            qs[1] += f.y;
+            qs[2] += f.z;
+            qs[3] += t.x;
+            qs[4] += t.y;
+            qs[5] += t.z;
+        } else if p.kinematic {
+            force_map.add(model, p.body, r, f, row);
+        }
+    };
+    for (pts, pair) in points.windows(2).zip(out.windows(2)) {
+        let (a, b) = (&pair[0], &pair[1]);
         let d = b.position - a.position;
         let n = d.norm();
         length += n;
@@ -141,8 +218,8 @@ fn straight_path(
             continue;
         }
         let u: Vector3<f64> = d * (1.0 / n);
-        force_map.add(model, b.body, &b.position, &u, row);
-        force_map.add(model, a.body, &a.position, &(-u), row);
+        add(&pts[1], &b.position, &u, row);
+        add(&pts[0], &a.position, &(-u), row);
     }
     length
 }
