@@ -483,17 +483,22 @@ fn assemble_muscles_inline(
 ) {
     let nv = model.nv();
     let mut pairs = std::mem::take(&mut data.muscle_pairs);
-    for m in 0..model.num_muscles() {
-        let v = data.muscle_velocity[m];
-        let act = data.activation[m];
-        let parts = &data.muscle_parts[m];
+    // The per-muscle arrays walked in step (no index checks in the loop).
+    let muscles = (data.muscle_velocity.iter())
+        .zip(&data.activation)
+        .zip(&data.muscle_parts)
+        .zip(&data.touched)
+        .zip(data.length_jacobian.chunks_exact(nv))
+        .zip(data.muscle_stiffness.iter_mut())
+        .zip(data.muscle_damping.iter_mut())
+        .zip(pairs.weight.iter_mut());
+    for (((((((&v, &act), parts), &mask), row), stiffness), damping), weight) in muscles {
         let (t, t_l, t_v) = (parts.force(act), parts.force_dl(act), parts.force_dv(act));
-        data.muscle_stiffness[m] = t_l;
-        data.muscle_damping[m] = t_v;
-        let row = &data.length_jacobian[m * nv..(m + 1) * nv];
-        pairs.weight[m] = h * t_v + h * h * t_l;
+        *stiffness = t_l;
+        *damping = t_v;
+        *weight = h * t_v + h * h * t_l;
         let extra = -h * h * t_l * v;
-        let mut mi = data.touched[m];
+        let mut mi = mask;
         while mi != 0 {
             let bi = 6 * mi.trailing_zeros() as usize;
             let ri = block6(row, bi);
