@@ -257,11 +257,11 @@ fn muscle_forces(model: &Model, data: &mut Data) {
     let nv = model.nv();
     let mut u = std::mem::take(&mut data.velocity);
     gather_velocity(model, data, &mut u);
-    for m in 0..model.num_muscles() {
-        let row = &data.length_jacobian[m * nv..(m + 1) * nv];
+    let rows = data.length_jacobian.chunks_exact(nv).zip(&data.touched);
+    for ((row, &touched), speed) in rows.zip(data.muscle_velocity.iter_mut()) {
         // J u over the touched blocks only (the row is zero elsewhere), in index order.
         let mut ldot = 0.0;
-        let mut mask = data.touched[m];
+        let mut mask = touched;
         while mask != 0 {
             let b = 6 * mask.trailing_zeros() as usize;
             let (r6, u6): (&[f64; 6], &[f64; 6]) = (
@@ -273,7 +273,7 @@ fn muscle_forces(model: &Model, data: &mut Data) {
             }
             mask &= mask - 1;
         }
-        data.muscle_velocity[m] = ldot;
+        *speed = ldot;
     }
     data.velocity = u;
     match model.muscle_defaults.tendon {
@@ -294,11 +294,15 @@ fn muscle_forces(model: &Model, data: &mut Data) {
             }
         }
     }
-    for m in 0..model.num_muscles() {
-        let parts = &data.muscle_parts[m];
-        data.muscle_active_gain[m] = parts.gain;
-        data.muscle_passive_force[m] = parts.passive;
-        data.muscle_force[m] = parts.force(data.activation[m]);
-        data.fiber_length[m] = parts.fiber_length;
+    let outputs = (data.muscle_active_gain.iter_mut())
+        .zip(data.muscle_passive_force.iter_mut())
+        .zip(data.muscle_force.iter_mut())
+        .zip(data.fiber_length.iter_mut());
+    let inputs = data.muscle_parts.iter().zip(&data.activation);
+    for ((((gain, passive), force), fiber), (parts, &act)) in outputs.zip(inputs) {
+        *gain = parts.gain;
+        *passive = parts.passive;
+        *force = parts.force(act);
+        *fiber = parts.fiber_length;
     }
 }
