@@ -521,27 +521,37 @@ fn assemble_muscles_inline(
             }
             let (oi, oj) = (6 * bi, 6 * bj);
             let acc = pair_block(&data.length_jacobian, nv, list, &pairs.weight, oi, oj);
-            for k in 0..6 {
-                let r = oi + k;
-                if bi == bj {
-                    // The upper triangle, mirrored: the block stays exactly symmetric.
-                    a[r * nv + r] += acc[k][k];
-                    for l in k + 1..6 {
-                        let c = oi + l;
-                        a[r * nv + c] += acc[k][l];
-                        a[c * nv + r] += acc[k][l];
-                    }
-                } else {
+            if bi == bj {
+                // The upper triangle, mirrored: the block stays exactly symmetric.
+                for k in 0..6 {
+                    let row = row6(a, nv, oi + k, oi);
                     for l in 0..6 {
-                        let c = oj + l;
-                        a[r * nv + c] += acc[k][l];
-                        a[c * nv + r] += acc[k][l];
+                        row[l] += if l >= k { acc[k][l] } else { acc[l][k] };
+                    }
+                }
+            } else {
+                for k in 0..6 {
+                    let row = row6(a, nv, oi + k, oj);
+                    for l in 0..6 {
+                        row[l] += acc[k][l];
+                    }
+                }
+                for l in 0..6 {
+                    let row = row6(a, nv, oj + l, oi);
+                    for k in 0..6 {
+                        row[k] += acc[k][l];
                     }
                 }
             }
         }
     }
     data.muscle_pairs = pairs;
+}
+
+/// Entries `c..c + 6` of row `r` of the `nv`-column row-major matrix `a`.
+#[inline(always)]
+fn row6(a: &mut [f64], nv: usize, r: usize, c: usize) -> &mut [f64; 6] {
+    (&mut a[r * nv + c..r * nv + c + 6]).try_into().expect("six")
 }
 
 /// The 6 x 6 block `sum over m in list of (w_m ri) rj^T` of the muscles' `J^T W J`, with `ri`
