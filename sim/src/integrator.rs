@@ -220,8 +220,11 @@ fn assemble_spring_damping(
                 ];
                 for (bi, bj, m) in blocks {
                     for i in 0..3 {
+                        let start = (o1 + bi + i) * nv + o2 + bj;
+                        let row: &mut [f64; 3] =
+                            (&mut a[start..start + 3]).try_into().expect("three");
                         for j in 0..3 {
-                            a[(o1 + bi + i) * nv + o2 + bj + j] += g * m[(i, j)];
+                            row[j] += g * m[(i, j)];
                         }
                     }
                 }
