@@ -178,8 +178,9 @@ fn lu_factor_padded_with(
     for k in 0..n {
         let mut p = k;
         let mut best = a[k * stride + k].abs();
-        for i in k + 1..n {
-            let v = a[i * stride + k].abs();
+        let below = a[(k + 1) * stride..n * stride].chunks_exact(stride);
+        for (i, row) in (k + 1..n).zip(below) {
+            let v = row[k].abs();
             if v > best {
                 best = v;
                 p = i;
@@ -190,9 +191,8 @@ fn lu_factor_padded_with(
         }
         piv[k] = p;
         if p != k {
-            for j in 0..stride {
-                a.swap(k * stride + j, p * stride + j);
-            }
+            let (upper, lower) = a.split_at_mut(p * stride);
+            upper[k * stride..(k + 1) * stride].swap_with_slice(&mut lower[..stride]);
         }
         let inv = 1.0 / a[k * stride + k];
         let j0 = (k + 1) & !3;
