@@ -192,7 +192,13 @@ fn lu_factor_padded_with(
         piv[k] = p;
         if p != k {
             let (upper, lower) = a.split_at_mut(p * stride);
-            upper[k * stride..(k + 1) * stride].swap_with_slice(&mut lower[..stride]);
+            let (x, y) = (&mut upper[k * stride..(k + 1) * stride], &mut lower[..stride]);
+            // By groups of four (a whole register each), not element by element.
+            for (x4, y4) in x.chunks_exact_mut(4).zip(y.chunks_exact_mut(4)) {
+                let t: [f64; 4] = (&*x4).try_into().expect("four");
+                x4.copy_from_slice(y4);
+                y4.copy_from_slice(&t);
+            }
         }
         let inv = 1.0 / a[k * stride + k];
         let j0 = (k + 1) & !3;
