@@ -554,7 +554,9 @@ fn assemble_muscles_inline(
 /// Entries `c..c + 6` of row `r` of the `nv`-column row-major matrix `a`.
 #[inline(always)]
 fn row6(a: &mut [f64], nv: usize, r: usize, c: usize) -> &mut [f64; 6] {
-    (&mut a[r * nv + c..r * nv + c + 6]).try_into().expect("six")
+    (&mut a[r * nv + c..r * nv + c + 6])
+        .try_into()
+        .expect("six")
 }
 
 /// The 6 x 6 block `sum over m in list of (w_m ri) rj^T` of the muscles' `J^T W J`, with `ri`

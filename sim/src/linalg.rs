@@ -192,7 +192,10 @@ fn lu_factor_padded_with(
         piv[k] = p;
         if p != k {
             let (upper, lower) = a.split_at_mut(p * stride);
-            let (x, y) = (&mut upper[k * stride..(k + 1) * stride], &mut lower[..stride]);
+            let (x, y) = (
+                &mut upper[k * stride..(k + 1) * stride],
+                &mut lower[..stride],
+            );
             // By groups of four (a whole register each), not element by element.
             for (x4, y4) in x.chunks_exact_mut(4).zip(y.chunks_exact_mut(4)) {
                 let t: [f64; 4] = (&*x4).try_into().expect("four");

@@ -914,8 +914,10 @@ fn tendon_parts_batch_inline(
             lookup(&t.velocity, &vn),
             lookup(&t.passive, &ln),
         );
+        let outs: &mut [TendonParts; BATCH] =
+            (&mut out[start..start + BATCH]).try_into().expect("eight");
         for i in 0..BATCH {
-            out[start + i] = if along[i] <= 0.0 {
+            outs[i] = if along[i] <= 0.0 {
                 TendonParts {
                     fiber_length: h[i] / lopt[i],
                     ..TendonParts::default()
