@@ -56,14 +56,7 @@ fn map_point_force(
             let Some(k) = model.bodies.dof_index[body.0] else {
                 return;
             };
-            let t = (r - com(body)).cross(f);
-            let o = 6 * k;
-            q[o] += f.x;
-            q[o + 1] += f.y;
-            q[o + 2] += f.z;
-            q[o + 3] += t.x;
-            q[o + 4] += t.y;
-            q[o + 5] += t.z;
+            add_force_and_moment(q, 6 * k, f, &(r - com(body)).cross(f));
         }
         BodyKind::Kinematic => {
             let Some(i) = model.couplings.iter().position(|c| c.body == body) else {
@@ -134,6 +127,19 @@ impl ForceMap {
         }
     }
 
+    /// [`ForceMap::add`] for a dynamic `body` whose generalized velocities start at `o`.
+    #[inline(always)]
+    pub fn add_on_dynamic(
+        &self,
+        body: BodyId,
+        o: usize,
+        r: &Vector3<f64>,
+        f: &Vector3<f64>,
+        q: &mut [f64],
+    ) {
+        add_force_and_moment(q, o, f, &(r - self.com[body.0]).cross(f));
+    }
+
     /// World centre of mass of `body` at the poses of the last [`ForceMap::update`].
     #[inline]
     pub fn com(&self, body: BodyId) -> Vector3<f64> {
@@ -164,14 +170,7 @@ impl ForceMap {
         match self.target[body.0] {
             Target::Dynamic(o) => {
                 // The dynamic-body case of `map_point_force`, without its look-ups.
-                let t = (r - self.com[body.0]).cross(f);
-                let qs: &mut [f64; 6] = (&mut q[o..o + 6]).try_into().expect("six");
-                qs[0] += f.x;
-                qs[1] += f.y;
-                qs[2] += f.z;
-                qs[3] += t.x;
-                qs[4] += t.y;
-                qs[5] += t.z;
+                self.add_on_dynamic(body, o, r, f, q);
                 return;
             }
             Target::Nothing => return,
@@ -181,6 +180,19 @@ impl ForceMap {
         let frame = |i: usize| self.coupling[i];
         map_point_force(model, &com, &frame, body, r, f, q);
     }
+}
+
+/// `q[o..o + 6] += [f, t]`: a force and a moment on the body whose generalized velocities start
+/// at `o`.
+#[inline(always)]
+fn add_force_and_moment(q: &mut [f64], o: usize, f: &Vector3<f64>, t: &Vector3<f64>) {
+    let qs: &mut [f64; 6] = (&mut q[o..o + 6]).try_into().expect("six");
+    qs[0] += f.x;
+    qs[1] += f.y;
+    qs[2] += f.z;
+    qs[3] += t.x;
+    qs[4] += t.y;
+    qs[5] += t.z;
 }
 
 /// Add a pure torque (world) on a dynamic body; ignored for other bodies.

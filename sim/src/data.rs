@@ -133,6 +133,7 @@ impl Data {
                 }
             }
         }
+        let reach: Vec<u64> = (0..nm).map(|m| crate::path::reach_mask(model, m)).collect();
         let poses = reference_poses(model);
         let mut data = Data {
             time: 0.0,
@@ -157,7 +158,7 @@ impl Data {
             path_count: vec![0; nm],
             length_jacobian: vec![0.0; nm * nv],
             touched: vec![0; nm],
-            reach: (0..nm).map(|m| crate::path::reach_mask(model, m)).collect(),
+            reach: reach.clone(),
             straight_points,
             points_only: (0..nm)
                 .map(|m| {
@@ -166,7 +167,7 @@ impl Data {
                 })
                 .collect(),
             system: vec![0.0; nv * nv],
-            muscle_pairs: crate::integrator::MusclePairs::new(model),
+            muscle_pairs: crate::integrator::MusclePairs::new(model, &reach),
             system_padded: vec![0.0; nv * crate::linalg::padded_stride(nv)],
             pivot_row: vec![0.0; crate::linalg::padded_stride(nv)],
             pivots: vec![0; nv],

@@ -13,15 +13,7 @@ use crate::Model;
 /// Parameters of muscle `m` for the force functions.
 #[inline]
 pub fn muscle_params(model: &Model, m: usize) -> MuscleParams {
-    let mu = &model.muscles;
-    let lopt = mu.optimal_fiber_length[m];
-    MuscleParams {
-        max_force: mu.max_force[m],
-        optimal_fiber_length: lopt,
-        tendon_slack_length: mu.tendon_slack_length[m],
-        fiber_height: mu.fiber_height[m],
-        vmax: model.muscle_defaults.max_contraction_velocity,
-    }
+    muscle_arrays(model).get(m)
 }
 
 /// Every muscle's parameters as arrays, for the force functions that take many muscles at once.
@@ -196,15 +188,7 @@ fn straight_path(
     }
     let add = |p: &StraightPoint, r: &Vector3<f64>, f: &Vector3<f64>, row: &mut [f64]| {
         if p.dof != NO_DOF {
-            let o = p.dof as usize;
-            let t = (r - force_map.com(p.body)).cross(f);
-            let qs: &mut [f64; 6] = (&mut row[o..o + 6]).try_into().expect("six");
-            qs[0] += f.x;
-            qs[1] += f.y;
-            qs[2] += f.z;
-            qs[3] += t.x;
-            qs[4] += t.y;
-            qs[5] += t.z;
+            force_map.add_on_dynamic(p.body, p.dof as usize, r, f, row);
         } else if p.kinematic {
             force_map.add(model, p.body, r, f, row);
         }

@@ -449,11 +449,9 @@ pub(crate) struct MusclePairs {
 }
 
 impl MusclePairs {
-    pub(crate) fn new(model: &Model) -> Self {
+    /// The lists for `model`, whose muscles reach the blocks `masks` ([`crate::path::reach_mask`]).
+    pub(crate) fn new(model: &Model, masks: &[u64]) -> Self {
         let nd = model.num_dynamic();
-        let masks: Vec<u64> = (0..model.num_muscles())
-            .map(|m| crate::path::reach_mask(model, m))
-            .collect();
         let mut start = vec![0; nd * nd + 1];
         let mut muscles = Vec::new();
         for bi in 0..nd {

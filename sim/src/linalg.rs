@@ -13,15 +13,7 @@
 #[inline(always)]
 pub fn lu_factor(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
     for k in 0..n {
-        let mut p = k;
-        let mut best = a[k * n + k].abs();
-        for i in k + 1..n {
-            let v = a[i * n + k].abs();
-            if v > best {
-                best = v;
-                p = i;
-            }
-        }
+        let (p, best) = pivot(a, n, n, k);
         if !(best.is_finite() && best > 0.0) {
             return false;
         }
@@ -176,16 +168,7 @@ fn lu_factor_padded_with(
 ) -> bool {
     assert!(stride & 3 == 0 && stride >= n && a.len() >= n * stride && pivot_row.len() >= stride);
     for k in 0..n {
-        let mut p = k;
-        let mut best = a[k * stride + k].abs();
-        let below = a[(k + 1) * stride..n * stride].chunks_exact(stride);
-        for (i, row) in (k + 1..n).zip(below) {
-            let v = row[k].abs();
-            if v > best {
-                best = v;
-                p = i;
-            }
-        }
+        let (p, best) = pivot(a, n, stride, k);
         if !(best.is_finite() && best > 0.0) {
             return false;
         }
@@ -232,6 +215,24 @@ pub fn lu_solve_padded(lu: &[f64], n: usize, stride: usize, piv: &[usize], b: &m
         let row = &lu[i * stride..i * stride + n];
         b[i] = (b[i] - dot(&row[i + 1..], &b[i + 1..n])) / row[i];
     }
+}
+
+/// Partial pivoting at step `k` of the LU of the `n x n` matrix `a` (row stride `stride`): the
+/// row at or below k with the largest magnitude in column k (the first of equals), and that
+/// magnitude.
+#[inline(always)]
+fn pivot(a: &[f64], n: usize, stride: usize, k: usize) -> (usize, f64) {
+    let mut p = k;
+    let mut best = a[k * stride + k].abs();
+    let below = a[(k + 1) * stride..n * stride].chunks_exact(stride);
+    for (i, row) in (k + 1..n).zip(below) {
+        let v = row[k].abs();
+        if v > best {
+            best = v;
+            p = i;
+        }
+    }
+    (p, best)
 }
 
 /// Solve `A x = b` in place with a factorization from [`lu_factor`].

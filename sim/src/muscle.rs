@@ -539,26 +539,18 @@ impl HermiteTable {
         let two_c2 = mul(_mm256_set1_pd(2.0), c2);
         let three_t = mul(_mm256_set1_pd(3.0), t);
         let mut slope = mul(add(c1, mul(t, add(two_c2, mul(three_t, c3)))), inv_h);
-        // Straight lines outside the domain (the low side first, as in `eval`).
+        // Straight lines outside the domain (the low side last, so that it wins, as in `eval`):
+        // value y0 + k (x - x0), slope k.
         let high = _mm256_cmp_pd::<_CMP_GE_OQ>(xv, _mm256_set1_pd(self.hi));
-        let high_value = add(
-            _mm256_set1_pd(self.high.0),
-            mul(
-                _mm256_set1_pd(self.high.1),
-                _mm256_sub_pd(xv, _mm256_set1_pd(self.hi)),
-            ),
-        );
-        value = _mm256_blendv_pd(value, high_value, high);
-        slope = _mm256_blendv_pd(slope, _mm256_set1_pd(self.high.1), high);
-        let low_value = add(
-            _mm256_set1_pd(self.low.0),
-            mul(
-                _mm256_set1_pd(self.low.1),
-                _mm256_sub_pd(xv, _mm256_set1_pd(self.lo)),
-            ),
-        );
-        value = _mm256_blendv_pd(value, low_value, low);
-        slope = _mm256_blendv_pd(slope, _mm256_set1_pd(self.low.1), low);
+        for (mask, x0, (y0, k)) in [(high, self.hi, self.high), (low, self.lo, self.low)] {
+            let k = _mm256_set1_pd(k);
+            let line = add(
+                _mm256_set1_pd(y0),
+                mul(k, _mm256_sub_pd(xv, _mm256_set1_pd(x0))),
+            );
+            value = _mm256_blendv_pd(value, line, mask);
+            slope = _mm256_blendv_pd(slope, k, mask);
+        }
         let (mut v, mut d) = ([0.0; 4], [0.0; 4]);
         _mm256_storeu_pd(v.as_mut_ptr(), value);
         _mm256_storeu_pd(d.as_mut_ptr(), slope);
