@@ -94,15 +94,29 @@ pub struct ForceMap {
     target: Vec<Target>,
 }
 
-/// Where [`ForceMap::add`] sends a force on a body.
+/// Where [`ForceMap::add`] sends a force on a body ([`Target::of`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
-enum Target {
+pub(crate) enum Target {
     /// A dynamic body, with its first generalized velocity.
     Dynamic(usize),
     /// A fixed body (absorbs the force), or a dynamic body without coordinates.
     Nothing,
     /// A kinematic body: through [`map_point_force`].
     Kinematic,
+}
+
+impl Target {
+    /// The target of a force on `body` of `model`.
+    pub(crate) fn of(model: &Model, body: BodyId) -> Self {
+        match model.bodies.kind[body.0] {
+            BodyKind::Dynamic => match model.bodies.dof_index[body.0] {
+                Some(k) => Target::Dynamic(6 * k),
+                None => Target::Nothing,
+            },
+            BodyKind::Fixed => Target::Nothing,
+            BodyKind::Kinematic => Target::Kinematic,
+        }
+    }
 }
 
 impl ForceMap {
@@ -115,29 +129,9 @@ impl ForceMap {
                 model.couplings.len()
             ],
             target: (0..model.bodies.name.len())
-                .map(|b| match model.bodies.kind[b] {
-                    BodyKind::Dynamic => match model.bodies.dof_index[b] {
-                        Some(k) => Target::Dynamic(6 * k),
-                        None => Target::Nothing,
-                    },
-                    BodyKind::Fixed => Target::Nothing,
-                    BodyKind::Kinematic => Target::Kinematic,
-                })
+                .map(|b| Target::of(model, BodyId(b)))
                 .collect(),
         }
-    }
-
-    /// [`ForceMap::add`] for a dynamic `body` whose generalized velocities start at `o`.
-    #[inline(always)]
-    pub fn add_on_dynamic(
-        &self,
-        body: BodyId,
-        o: usize,
-        r: &Vector3<f64>,
-        f: &Vector3<f64>,
-        q: &mut [f64],
-    ) {
-        add_force_and_moment(q, o, f, &(r - self.com[body.0]).cross(f));
     }
 
     /// World centre of mass of `body` at the poses of the last [`ForceMap::update`].
@@ -167,18 +161,33 @@ impl ForceMap {
         f: &Vector3<f64>,
         q: &mut [f64],
     ) {
-        match self.target[body.0] {
+        self.add_to(self.target[body.0], model, body, r, f, q);
+    }
+
+    /// [`ForceMap::add`] with `body`'s target known (`Target::of(model, body)`), for callers
+    /// that keep it beside the point.
+    #[inline(always)]
+    pub(crate) fn add_to(
+        &self,
+        target: Target,
+        model: &Model,
+        body: BodyId,
+        r: &Vector3<f64>,
+        f: &Vector3<f64>,
+        q: &mut [f64],
+    ) {
+        match target {
             Target::Dynamic(o) => {
                 // The dynamic-body case of `map_point_force`, without its look-ups.
-                self.add_on_dynamic(body, o, r, f, q);
-                return;
+                add_force_and_moment(q, o, f, &(r - self.com[body.0]).cross(f));
             }
-            Target::Nothing => return,
-            Target::Kinematic => {}
+            Target::Nothing => {}
+            Target::Kinematic => {
+                let com = |b: BodyId| self.com[b.0];
+                let frame = |i: usize| self.coupling[i];
+                map_point_force(model, &com, &frame, body, r, f, q);
+            }
         }
-        let com = |b: BodyId| self.com[b.0];
-        let frame = |i: usize| self.coupling[i];
-        map_point_force(model, &com, &frame, body, r, f, q);
     }
 }
 

@@ -123,13 +123,28 @@ impl Data {
             total += max_points(model, m);
         }
         path_slot.push(total);
-        let mut straight_points =
-            vec![crate::forward::StraightPoint::new(model, BodyId(0), Vector3::zeros()); total];
-        for m in 0..nm {
+        // Paths of points only, their points unpacked per slot (the slots of other paths keep a
+        // placeholder that is never read).
+        let points_only: Vec<bool> = (0..nm)
+            .map(|m| {
+                (model.muscles.path_of(m).iter())
+                    .all(|e| matches!(e, crate::model::PathElement::Point { .. }))
+            })
+            .collect();
+        let placeholder = crate::forward::StraightPoint {
+            body: BodyId(0),
+            local: Vector3::zeros(),
+            target: crate::coords::Target::Nothing,
+        };
+        let mut straight_points = vec![placeholder; total];
+        for m in (0..nm).filter(|&m| points_only[m]) {
             for (k, e) in model.muscles.path_of(m).iter().enumerate() {
-                if let crate::model::PathElement::Point { body, local } = e {
-                    straight_points[path_slot[m] + k] =
-                        crate::forward::StraightPoint::new(model, *body, *local);
+                if let crate::model::PathElement::Point { body, local } = *e {
+                    straight_points[path_slot[m] + k] = crate::forward::StraightPoint {
+                        body,
+                        local,
+                        target: crate::coords::Target::of(model, body),
+                    };
                 }
             }
         }
@@ -160,12 +175,7 @@ impl Data {
             touched: vec![0; nm],
             reach: reach.clone(),
             straight_points,
-            points_only: (0..nm)
-                .map(|m| {
-                    (model.muscles.path_of(m).iter())
-                        .all(|e| matches!(e, crate::model::PathElement::Point { .. }))
-                })
-                .collect(),
+            points_only,
             system: vec![0.0; nv * nv],
             muscle_pairs: crate::integrator::MusclePairs::new(model, &reach),
             system_padded: vec![0.0; nv * crate::linalg::padded_stride(nv)],

@@ -3,6 +3,7 @@
 
 use nalgebra::Vector3;
 
+use crate::coords::Target;
 use crate::data::Data;
 use crate::model::file::TendonModel;
 use crate::model::BodyId;
@@ -138,36 +139,14 @@ pub(crate) struct StraightPoint {
     pub body: BodyId,
     /// Its position in body coordinates.
     pub local: Vector3<f64>,
-    /// The body's first generalized velocity when it is dynamic, else `NO_DOF`.
-    pub dof: u32,
-    /// True when the body is kinematic (its forces go through `ForceMap::add`).
-    pub kinematic: bool,
-}
-
-/// [`StraightPoint::dof`] of a body without generalized velocities.
-pub(crate) const NO_DOF: u32 = u32::MAX;
-
-impl StraightPoint {
-    /// Point `local` on `body` of `model`.
-    pub(crate) fn new(model: &Model, body: BodyId, local: Vector3<f64>) -> Self {
-        let b = &model.bodies;
-        let dynamic = b.kind[body.0] == crate::model::BodyKind::Dynamic;
-        Self {
-            body,
-            local,
-            dof: match b.dof_index[body.0] {
-                Some(k) if dynamic => u32::try_from(6 * k).expect("dof index"),
-                _ => NO_DOF,
-            },
-            kinematic: b.kind[body.0] == crate::model::BodyKind::Kinematic,
-        }
-    }
+    /// Where a force at it goes (`Target::of` its body).
+    pub target: Target,
 }
 
 /// For a muscle whose path is points only (no wrap surface): its path points into `out`, its
 /// length Jacobian added to `row` (zero on entry), and its length.
 /// One pass over the points, with the same arithmetic as [`compute_path`] followed by the
-/// segment loop of [`path_update`] and `ForceMap::add`, so the same bits.
+/// segment loop of [`path_update`], so the same bits.
 #[inline(always)]
 fn straight_path(
     model: &Model,
@@ -187,11 +166,7 @@ fn straight_path(
         };
     }
     let add = |p: &StraightPoint, r: &Vector3<f64>, f: &Vector3<f64>, row: &mut [f64]| {
-        if p.dof != NO_DOF {
-            force_map.add_on_dynamic(p.body, p.dof as usize, r, f, row);
-        } else if p.kinematic {
-            force_map.add(model, p.body, r, f, row);
-        }
+        force_map.add_to(p.target, model, p.body, r, f, row);
     };
     for (pts, pair) in points.windows(2).zip(out.windows(2)) {
         let (a, b) = (&pair[0], &pair[1]);
