@@ -81,7 +81,7 @@ pub struct Data {
 
     /// Scratch: system matrix, factored in place by `step` (`[nv * nv]`).
     pub(crate) system: Vec<f64>,
-    /// Scratch: the muscles of each pair of touched blocks, for the muscles' `J^T W J`.
+    /// Scratch: the muscles of each pair of reachable blocks, for the muscles' `J^T W J`.
     pub(crate) muscle_pairs: crate::integrator::MusclePairs,
     /// Scratch: the system copied with rows padded to a multiple of four and factored in place,
     /// `[nv * padded_stride(nv)]` (padding columns stay zero).

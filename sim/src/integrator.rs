@@ -394,8 +394,8 @@ fn assemble_elastic_stiffness_fd(
 /// Muscles: Q += -T J^T; A += (h dT/dv + h^2 dT/dl) J^T J; rhs += -h^2 dT/dl ldot0 J^T.
 ///
 /// Each muscle's row is non-zero only on the blocks of the bodies its path touches (one for most
-/// muscles: the sacrum is fixed). `J^T W J` is formed by 6 x 6 blocks: for each pair of touched
-/// blocks (bi <= bj), the sum over the muscles that touch both of `w ri rj^T`, accumulated in
+/// muscles: the sacrum is fixed). `J^T W J` is formed by 6 x 6 blocks: for each pair of blocks
+/// (bi <= bj), the sum over the muscles that can reach both ([`MusclePairs`]) of `w ri rj^T`, accumulated in
 /// registers in muscle order and added to A once (above the diagonal, and mirrored below it).
 #[inline(never)]
 fn assemble_muscles(
