@@ -78,6 +78,11 @@ pub struct Data {
     /// Per path slot of those muscles, the point's body and body coordinates (the model's path
     /// elements, unpacked for the forward stage), `[path slots]`.
     pub(crate) straight_points: Vec<crate::forward::StraightPoint>,
+    /// The muscles whose path is one segment from a fixed body to a dynamic one, in groups of
+    /// four for the forward stage.
+    pub(crate) one_segment: crate::one_segment::OneSegmentMuscles,
+    /// The muscles' scales for the force functions (from the model's constants).
+    pub(crate) muscle_scales: crate::muscle::MuscleScales,
 
     /// Scratch: system matrix, factored in place by `step` (`[nv * nv]`).
     pub(crate) system: Vec<f64>,
@@ -149,6 +154,8 @@ impl Data {
             }
         }
         let reach: Vec<u64> = (0..nm).map(|m| crate::path::reach_mask(model, m)).collect();
+        let one_segment =
+            crate::one_segment::OneSegmentMuscles::new(&path_slot, &points_only, &straight_points);
         let poses = reference_poses(model);
         let mut data = Data {
             time: 0.0,
@@ -174,6 +181,8 @@ impl Data {
             length_jacobian: vec![0.0; nm * nv],
             touched: vec![0; nm],
             reach: reach.clone(),
+            one_segment,
+            muscle_scales: crate::muscle::MuscleScales::new(&crate::forward::muscle_arrays(model)),
             straight_points,
             points_only,
             system: vec![0.0; nv * nv],

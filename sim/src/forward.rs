@@ -66,20 +66,36 @@ fn path_update_inline(model: &Model, data: &mut Data) {
         reach,
         straight_points,
         points_only,
+        one_segment,
         ..
     } = data;
     let (poses, force_map) = (&poses[..], &*force_map);
+    one_segment.update(
+        poses,
+        force_map,
+        path_slot,
+        path_points,
+        path_count,
+        muscle_length,
+        touched,
+        length_jacobian,
+        nv,
+    );
     let muscles = path_slot
         .windows(2)
         .zip(reach.iter())
         .zip(points_only.iter())
+        .zip(one_segment.member.iter())
         .zip(touched.iter_mut())
         .zip(muscle_length.iter_mut())
         .zip(path_count.iter_mut())
         .zip(length_jacobian.chunks_exact_mut(nv));
-    for (m, ((((((slots, &reach), &straight), touched), length), count), row)) in
+    for (m, (((((((slots, &reach), &straight), &grouped), touched), length), count), row)) in
         muscles.enumerate()
     {
+        if grouped {
+            continue;
+        }
         let (start, end) = (slots[0], slots[1]);
         // Outside its reach the row is zero for good (never written).
         for_blocks(reach, |b| row[b..b + 6].fill(0.0));
@@ -148,7 +164,7 @@ pub(crate) struct StraightPoint {
 /// One pass over the points, with the same arithmetic as [`compute_path`] followed by the
 /// segment loop of [`path_update`], so the same bits.
 #[inline(always)]
-fn straight_path(
+pub(crate) fn straight_path(
     model: &Model,
     poses: &[crate::kinematics::Pose],
     force_map: &crate::coords::ForceMap,
@@ -238,6 +254,7 @@ fn muscle_forces(model: &Model, data: &mut Data) {
     match model.muscle_defaults.tendon {
         TendonModel::Rigid => tendon_parts_batch(
             &muscle_arrays(model),
+            &data.muscle_scales,
             &data.muscle_length,
             &data.muscle_velocity,
             &mut data.muscle_parts,

@@ -559,7 +559,8 @@ fn row6(a: &mut [f64], nv: usize, r: usize, c: usize) -> &mut [f64; 6] {
 
 /// The 6 x 6 block `sum over m in list of (w_m ri) rj^T` of the muscles' `J^T W J`, with `ri`
 /// and `rj` the entries `oi..oi + 6` and `oj..oj + 6` of muscle m's row of the `nv`-column
-/// Jacobian `jac`, in list order.
+/// Jacobian `jac`, in list order. A diagonal block (`oi == oj`) is symmetric: only its upper
+/// triangle (`l >= k`) is formed, the rest is left zero.
 fn pair_block(
     jac: &[f64],
     nv: usize,
@@ -576,7 +577,8 @@ fn pair_block(
         let w = weight[m];
         for k in 0..6 {
             let wk = w * ri[k];
-            for l in 0..6 {
+            let first = if oi == oj { k } else { 0 };
+            for l in first..6 {
                 acc[k][l] += wk * rj[l];
             }
         }
@@ -599,6 +601,9 @@ unsafe fn pair_block_avx(
     use std::arch::x86_64::*;
     let nm = weight.len();
     assert!(jac.len() >= nm * nv && oi + 6 <= nv && oj + 6 <= nv);
+    if oi == oj {
+        return diagonal_block_avx(jac, nv, list, weight, oi);
+    }
     let mut lo = [_mm256_setzero_pd(); 6];
     let mut hi = [_mm_setzero_pd(); 6];
     for &m in list {
@@ -620,6 +625,63 @@ unsafe fn pair_block_avx(
         // SAFETY: each row of acc has six slots.
         _mm256_storeu_pd(acc[k].as_mut_ptr(), lo[k]);
         _mm_storeu_pd(acc[k][4..].as_mut_ptr(), hi[k]);
+    }
+    acc
+}
+
+/// The upper triangle of a diagonal block of [`pair_block_avx`] (`oi == oj`): rows 0 and 1 by
+/// columns 0..4 and 4..6, rows 2 and 3 by columns 2..6, rows 4 and 5 by columns 4..6; each entry
+/// is the same sum as [`pair_block`]'s, so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn diagonal_block_avx(
+    jac: &[f64],
+    nv: usize,
+    list: &[usize],
+    weight: &[f64],
+    o: usize,
+) -> [[f64; 6]; 6] {
+    use std::arch::x86_64::*;
+    let nm = weight.len();
+    assert!(jac.len() >= nm * nv && o + 6 <= nv);
+    let mut full = [_mm256_setzero_pd(); 2];
+    let mut tail = [_mm_setzero_pd(); 2];
+    let mut mid = [_mm256_setzero_pd(); 2];
+    let mut end = [_mm_setzero_pd(); 2];
+    for &m in list {
+        assert!(m < nm);
+        // SAFETY: m < nm, so entries m nv + o .. m nv + o + 6 lie within jac (checked above),
+        // and weight[m] exists.
+        let r = jac.as_ptr().add(m * nv + o);
+        let ri = &*r.cast::<[f64; 6]>();
+        let (c03, c25, c45) = (
+            _mm256_loadu_pd(r),
+            _mm256_loadu_pd(r.add(2)),
+            _mm_loadu_pd(r.add(4)),
+        );
+        let w = *weight.get_unchecked(m);
+        for k in 0..2 {
+            let b = _mm256_set1_pd(w * ri[k]);
+            full[k] = _mm256_add_pd(full[k], _mm256_mul_pd(b, c03));
+            tail[k] = _mm_add_pd(tail[k], _mm_mul_pd(_mm256_castpd256_pd128(b), c45));
+        }
+        for k in 0..2 {
+            let b = _mm256_set1_pd(w * ri[2 + k]);
+            mid[k] = _mm256_add_pd(mid[k], _mm256_mul_pd(b, c25));
+        }
+        for k in 0..2 {
+            let b = _mm_set1_pd(w * ri[4 + k]);
+            end[k] = _mm_add_pd(end[k], _mm_mul_pd(b, c45));
+        }
+    }
+    let mut acc = [[0.0f64; 6]; 6];
+    for k in 0..2 {
+        // SAFETY: each row of acc has six slots; the stores cover 0..4 and 4..6 (rows 0, 1),
+        // 2..6 (rows 2, 3) and 4..6 (rows 4, 5).
+        _mm256_storeu_pd(acc[k].as_mut_ptr(), full[k]);
+        _mm_storeu_pd(acc[k][4..].as_mut_ptr(), tail[k]);
+        _mm256_storeu_pd(acc[2 + k][2..].as_mut_ptr(), mid[k]);
+        _mm_storeu_pd(acc[4 + k][4..].as_mut_ptr(), end[k]);
     }
     acc
 }

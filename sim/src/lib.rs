@@ -38,6 +38,7 @@ pub mod linalg;
 pub mod math;
 pub mod model;
 pub mod muscle;
+mod one_segment;
 pub mod params;
 pub mod passive;
 pub mod path;

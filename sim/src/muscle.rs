@@ -815,6 +815,28 @@ impl MuscleArrays<'_> {
     }
 }
 
+/// What [`tendon_parts`] derives from each muscle's constants alone, computed once for
+/// [`tendon_parts_batch`] (the same divisions, so the same bits): `1 / l_opt` and
+/// `1 / (vmax l_opt)`, one entry per muscle.
+#[derive(Debug, Clone, Default)]
+pub struct MuscleScales {
+    /// One over the optimal fiber length, 1/m.
+    pub inverse_optimal_fiber_length: Vec<f64>,
+    /// One over the maximum contraction velocity, s/m.
+    pub velocity_scale: Vec<f64>,
+}
+
+impl MuscleScales {
+    /// The scales of the muscles of `p`.
+    pub fn new(p: &MuscleArrays) -> Self {
+        let lopt = p.optimal_fiber_length;
+        Self {
+            inverse_optimal_fiber_length: lopt.iter().map(|l| 1.0 / l).collect(),
+            velocity_scale: lopt.iter().map(|l| 1.0 / (p.vmax * l)).collect(),
+        }
+    }
+}
+
 /// Muscles per pass of [`tendon_parts_batch`].
 const BATCH: usize = 8;
 
@@ -824,14 +846,20 @@ const BATCH: usize = 8;
 /// look-ups, independent of each other, overlap in the processor (one muscle at a time, each
 /// muscle's chain of square root, division, look-up and products was mostly latency). Built for
 /// AVX when the CPU has it (detected at run time); the portable build otherwise.
-pub fn tendon_parts_batch(p: &MuscleArrays, l_mt: &[f64], v_mt: &[f64], out: &mut [TendonParts]) {
+pub fn tendon_parts_batch(
+    p: &MuscleArrays,
+    scales: &MuscleScales,
+    l_mt: &[f64],
+    v_mt: &[f64],
+    out: &mut [TendonParts],
+) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx") {
         // SAFETY: the CPU supports AVX (checked just above).
-        unsafe { tendon_parts_batch_avx(p, l_mt, v_mt, out) };
+        unsafe { tendon_parts_batch_avx(p, scales, l_mt, v_mt, out) };
         return;
     }
-    tendon_parts_batch_inline(p, l_mt, v_mt, out, |table, x| {
+    tendon_parts_batch_inline(p, scales, l_mt, v_mt, out, |table, x| {
         let (mut v, mut d) = ([0.0; BATCH], [0.0; BATCH]);
         for i in 0..BATCH {
             (v[i], d[i]) = table.eval(x[i]);
@@ -844,6 +872,7 @@ pub fn tendon_parts_batch(p: &MuscleArrays, l_mt: &[f64], v_mt: &[f64], out: &mu
 #[target_feature(enable = "avx")]
 unsafe fn tendon_parts_batch_avx(
     p: &MuscleArrays,
+    scales: &MuscleScales,
     l_mt: &[f64],
     v_mt: &[f64],
     out: &mut [TendonParts],
@@ -858,12 +887,13 @@ unsafe fn tendon_parts_batch_avx(
         }
         (v, d)
     };
-    tendon_parts_batch_inline(p, l_mt, v_mt, out, lookup);
+    tendon_parts_batch_inline(p, scales, l_mt, v_mt, out, lookup);
 }
 
 #[inline(always)]
 fn tendon_parts_batch_inline(
     p: &MuscleArrays,
+    scales: &MuscleScales,
     l_mt: &[f64],
     v_mt: &[f64],
     out: &mut [TendonParts],
@@ -882,12 +912,14 @@ fn tendon_parts_batch_inline(
             lane(p.optimal_fiber_length),
             lane(p.max_force),
         );
+        let (inv_lopt, vscale) = (
+            lane(&scales.inverse_optimal_fiber_length),
+            lane(&scales.velocity_scale),
+        );
         let mut along = [0.0; BATCH];
         let mut cos_a = [0.0; BATCH];
         let mut dcos = [0.0; BATCH];
-        let mut inv_lopt = [0.0; BATCH];
         let mut ln = [0.0; BATCH];
-        let mut vscale = [0.0; BATCH];
         let mut vn = [0.0; BATCH];
         for i in 0..BATCH {
             along[i] = l[i] - ls[i];
@@ -895,9 +927,7 @@ fn tendon_parts_batch_inline(
             let inv_lf = 1.0 / lf;
             cos_a[i] = along[i] * inv_lf;
             dcos[i] = h[i] * h[i] * (inv_lf * inv_lf * inv_lf);
-            inv_lopt[i] = 1.0 / lopt[i];
             ln[i] = lf * inv_lopt[i];
-            vscale[i] = 1.0 / (p.vmax * lopt[i]);
             vn[i] = v[i] * cos_a[i] * vscale[i];
         }
         // The look-ups (for a slack muscle too: its result is discarded below).
@@ -1155,7 +1185,7 @@ mod tests {
             .collect();
         let v_mt: Vec<f64> = (0..n).map(|i| lopt[i] * f(i + 23, -14.0, 14.0)).collect();
         let mut out = vec![TendonParts::default(); n];
-        tendon_parts_batch(&arrays, &l_mt, &v_mt, &mut out);
+        tendon_parts_batch(&arrays, &MuscleScales::new(&arrays), &l_mt, &v_mt, &mut out);
         let bits = |p: &TendonParts| {
             [
                 p.gain,
