@@ -81,6 +81,9 @@ pub struct Data {
     /// The muscles whose path is one segment from a fixed body to a dynamic one, in groups of
     /// four for the forward stage.
     pub(crate) one_segment: crate::one_segment::OneSegmentMuscles,
+    /// Scratch: each spring's frames and deflection at the poses of the step being assembled,
+    /// `[n_springs]`.
+    pub(crate) spring_states: Vec<crate::kinematics::SpringState>,
     /// The muscles' scales for the force functions (from the model's constants).
     pub(crate) muscle_scales: crate::muscle::MuscleScales,
 
@@ -91,7 +94,7 @@ pub struct Data {
     /// Scratch: the system copied with rows padded to a multiple of four and factored in place,
     /// `[nv * padded_stride(nv)]` (padding columns stay zero).
     pub(crate) system_padded: Vec<f64>,
-    /// Scratch: the pivot row of the padded factorization, `[padded_stride(nv)]`.
+    /// Scratch: the pivot rows of the padded factorization, `[2 padded_stride(nv)]`.
     pub(crate) pivot_row: Vec<f64>,
     /// Scratch: LU pivots, `[nv]`.
     pub(crate) pivots: Vec<usize>,
@@ -157,6 +160,9 @@ impl Data {
         let one_segment =
             crate::one_segment::OneSegmentMuscles::new(&path_slot, &points_only, &straight_points);
         let poses = reference_poses(model);
+        let spring_states = (0..model.springs.name.len())
+            .map(|s| crate::kinematics::SpringState::new(model, &poses, crate::model::SpringId(s)))
+            .collect();
         let mut data = Data {
             time: 0.0,
             steps: 0,
@@ -182,13 +188,14 @@ impl Data {
             touched: vec![0; nm],
             reach: reach.clone(),
             one_segment,
+            spring_states,
             muscle_scales: crate::muscle::MuscleScales::new(&crate::forward::muscle_arrays(model)),
             straight_points,
             points_only,
             system: vec![0.0; nv * nv],
             muscle_pairs: crate::integrator::MusclePairs::new(model, &reach),
             system_padded: vec![0.0; nv * crate::linalg::padded_stride(nv)],
-            pivot_row: vec![0.0; crate::linalg::padded_stride(nv)],
+            pivot_row: vec![0.0; 2 * crate::linalg::padded_stride(nv)],
             pivots: vec![0; nv],
             rhs: vec![0.0; nv],
             force: vec![0.0; nv],

@@ -18,15 +18,15 @@ use nalgebra::{Matrix6, UnitQuaternion, Vector3};
 
 use crate::data::{Data, Divergence};
 use crate::forward::{forward, gather_velocity};
-use crate::kinematics::spring_frames;
-use crate::kinematics::Pose;
+use crate::kinematics::{Pose, SpringState};
 use crate::linalg::{lu_factor_padded, lu_solve_padded, padded_stride};
 use crate::math::skew;
 use crate::model::{BodyId, Model, SpringId};
 use crate::muscle::activation_decay;
 use crate::passive::{
-    add_gravity, add_gyroscopic, add_loads, add_spring_elastic, analytic_stiffness_applies,
-    load_stiffness, spring_damping_world, spring_stiffness, spring_twist_rows, world_inertia,
+    add_gravity, add_gyroscopic, add_loads, add_spring_elastic, add_spring_elastic_at,
+    analytic_stiffness_applies, load_stiffness, spring_damping_world_at, spring_stiffness_at,
+    spring_twist_rows, world_inertia,
 };
 use crate::SimParams;
 
@@ -106,6 +106,10 @@ pub fn assemble(model: &Model, params: &SimParams, data: &mut Data) {
     a.iter_mut().for_each(|x| *x = 0.0);
     q.iter_mut().for_each(|x| *x = 0.0);
     rhs.iter_mut().for_each(|x| *x = 0.0);
+    // Each spring's frames and deflection once, for its force, damping and stiffness.
+    for (s, st) in data.spring_states.iter_mut().enumerate() {
+        *st = SpringState::new(model, &data.poses, SpringId(s));
+    }
 
     assemble_mass(model, data, &mut a);
     add_explicit_forces(model, data, &mut q);
@@ -144,8 +148,8 @@ fn add_explicit_forces(model: &Model, data: &Data, q: &mut [f64]) {
     add_gravity(model, q);
     add_loads(model, &data.poses, None, q);
     add_gyroscopic(model, &data.poses, &data.angular_velocity, q);
-    for s in 0..model.springs.name.len() {
-        add_spring_elastic(model, &data.poses, SpringId(s), q);
+    for (s, st) in data.spring_states.iter().enumerate() {
+        add_spring_elastic_at(model, &data.poses, SpringId(s), st, q);
     }
 }
 
@@ -171,9 +175,9 @@ fn assemble_spring_damping(
     let nv = model.nv();
     let sp = &model.springs;
     for s in 0..sp.name.len() {
-        let sid = SpringId(s);
-        let (_, _, oc, _) = spring_frames(model, &data.poses, sid);
-        let (ct, cr) = spring_damping_world(model, &data.poses, sid);
+        let (sid, st) = (SpringId(s), &data.spring_states[s]);
+        let oc = st.child_origin;
+        let (ct, cr) = spring_damping_world_at(model, sid, st);
         // (dof offset, sign, r) of each dynamic end.
         let mut ends = [(0usize, 0.0f64, Vector3::zeros()); 2];
         let mut ne = 0;
@@ -248,7 +252,7 @@ fn assemble_spring_damping_rows(
     for s in 0..model.springs.name.len() {
         let sid = SpringId(s);
         spring_twist_rows(model, &data.poses, sid, &mut rows);
-        let (ct, cr) = spring_damping_world(model, &data.poses, sid);
+        let (ct, cr) = spring_damping_world_at(model, sid, &data.spring_states[s]);
         let mut nd_s = 0;
         for b in [model.springs.parent[s], model.springs.child[s]] {
             if let Some(k) = model.bodies.dof_index[b.0] {
@@ -330,7 +334,7 @@ fn assemble_elastic_stiffness(
     };
     let sp = &model.springs;
     for s in 0..sp.name.len() {
-        let k = spring_stiffness(model, &data.poses, SpringId(s));
+        let k = spring_stiffness_at(model, &data.poses, SpringId(s), &data.spring_states[s]);
         let ends = [sp.child[s], sp.parent[s]].map(|b| model.bodies.dof_index[b.0]);
         for (ri, rk) in ends.iter().enumerate() {
             for (ci, ck) in ends.iter().enumerate() {

@@ -75,6 +75,56 @@ pub fn spring_deflection(
     s: SpringId,
 ) -> (Vector3<f64>, Vector3<f64>) {
     let (op, rp, oc, rc) = spring_frames(model, poses, s);
+    deflection_of(op, rp, oc, rc)
+}
+
+/// Everything about a spring's two attachments that its forces and their derivatives use,
+/// computed once from the poses ([`SpringState::new`]): [`spring_frames`], the rotation matrix of
+/// the parent attachment, and [`spring_deflection`] (the same operations, so the same bits).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpringState {
+    /// Parent attachment origin (world).
+    pub parent_origin: Vector3<f64>,
+    /// Parent attachment orientation.
+    pub parent_rotation: UnitQuaternion<f64>,
+    /// `parent_rotation` as a matrix.
+    pub parent_matrix: Matrix3<f64>,
+    /// Child attachment origin (world).
+    pub child_origin: Vector3<f64>,
+    /// Child attachment orientation.
+    pub child_rotation: UnitQuaternion<f64>,
+    /// Displacement of the child attachment in the parent attachment's frame, m.
+    pub displacement: Vector3<f64>,
+    /// Rotation vector of the child attachment relative to the parent's, rad.
+    pub rotation: Vector3<f64>,
+}
+
+impl SpringState {
+    /// The state of spring `s` at `poses`.
+    #[inline]
+    pub fn new(model: &Model, poses: &[Pose], s: SpringId) -> Self {
+        let (op, rp, oc, rc) = spring_frames(model, poses, s);
+        let (displacement, rotation) = deflection_of(op, rp, oc, rc);
+        Self {
+            parent_origin: op,
+            parent_rotation: rp,
+            parent_matrix: rp.to_rotation_matrix().into_inner(),
+            child_origin: oc,
+            child_rotation: rc,
+            displacement,
+            rotation,
+        }
+    }
+}
+
+/// [`spring_deflection`] from the attachment frames.
+#[inline(always)]
+fn deflection_of(
+    op: Vector3<f64>,
+    rp: UnitQuaternion<f64>,
+    oc: Vector3<f64>,
+    rc: UnitQuaternion<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
     let rel = rp.inverse() * rc;
     (rp.inverse() * (oc - op), rel.scaled_axis())
 }

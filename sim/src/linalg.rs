@@ -49,13 +49,14 @@ pub fn padded_stride(n: usize) -> usize {
 /// [`lu_factor`] of the `n x n` matrix stored row-major with row stride `stride` (a multiple of
 /// four, at least `n`; the padding columns must be zero), with the same result: every entry
 /// right of the pivot gets the same single multiply-subtract, so L and U are the same bits (only
-/// an exactly zero multiplier of L can come out as -0 instead of +0, which changes no sum). The row updates run over
-/// whole aligned groups of four columns, the columns left of the pivot multiplied by zeros from a
-/// copy of the pivot row (`pivot_row`, `stride` long), so that they vectorize without a scalar
-/// head or tail.
+/// an exactly zero multiplier of L can come out as -0 instead of +0, which changes no sum). The
+/// row updates run over whole aligned groups of four columns, the columns left of the pivot
+/// multiplied by zeros from a copy of the pivot row (scratch `pivot_row`, `2 stride` long), so
+/// that they vectorize without a scalar head or tail.
 ///
-/// Built for AVX when the CPU has it (detected at run time: the row update in 256-bit registers,
-/// still separate multiplies and subtractions, so the same bits), else the portable build.
+/// Built for AVX when the CPU has it (detected at run time: the row updates in 256-bit
+/// registers, two pivots per pass, still separate multiplies and subtractions, so the same
+/// bits), else the portable build.
 pub fn lu_factor_padded(
     a: &mut [f64],
     n: usize,
@@ -82,6 +83,11 @@ pub fn lu_factor_padded(
     })
 }
 
+/// [`lu_factor_padded`] built for AVX, two pivot steps per pass over the rows below them: for
+/// pivots k and k + 1, column k + 1 is first brought up to date (for the second pivot's search)
+/// and row k + 1 finished, then every row below takes both updates, `(x - f u_k) - g u_{k+1}`,
+/// in one load and store. Each entry still gets the same multiply-subtracts in the same order
+/// as one step at a time, so the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
 unsafe fn lu_factor_padded_avx(
@@ -92,65 +98,154 @@ unsafe fn lu_factor_padded_avx(
     pivot_row: &mut [f64],
 ) -> bool {
     use std::arch::x86_64::*;
-    // `row -= f tail` over `len` (a multiple of four) entries from `xp`.
-    let one = |xp: *mut f64, yp: *const f64, len: usize, f: f64| {
-        let fb = _mm256_set1_pd(f);
-        let mut c = 0;
-        while c < len {
-            // SAFETY: c + 4 <= len, within the row and the tail (callers' bounds).
-            let x = _mm256_loadu_pd(xp.add(c));
-            let y = _mm256_loadu_pd(yp.add(c));
-            _mm256_storeu_pd(xp.add(c), _mm256_sub_pd(x, _mm256_mul_pd(fb, y)));
-            c += 4;
+    assert!(
+        stride & 3 == 0
+            && stride >= n
+            && a.len() >= n * stride
+            && piv.len() >= n
+            && pivot_row.len() >= 2 * stride
+    );
+    let swap_rows = |a: &mut [f64], k: usize, p: usize| {
+        let (upper, lower) = a.split_at_mut(p * stride);
+        let (x, y) = (
+            &mut upper[k * stride..(k + 1) * stride],
+            &mut lower[..stride],
+        );
+        for (x4, y4) in x.chunks_exact_mut(4).zip(y.chunks_exact_mut(4)) {
+            let t: [f64; 4] = (&*x4).try_into().expect("four");
+            x4.copy_from_slice(y4);
+            y4.copy_from_slice(&t);
         }
     };
-    lu_factor_padded_with(a, n, stride, piv, pivot_row, |rows, k, j0, inv, tail| {
-        let len = (stride - j0).min(tail.len()) & !3;
-        let nrows = rows.len() / stride;
-        let base = rows.as_mut_ptr();
-        let yp = tail.as_ptr();
-        let mut r = 0;
-        // Four rows at a time: each group of the pivot row loaded once for the four.
-        while r + 4 <= nrows {
-            // SAFETY: rows r..r + 4 lie within `rows` (r + 4 <= nrows), and k, j0 + len <=
-            // stride within each row.
-            let xp: [*mut f64; 4] = std::array::from_fn(|i| base.add((r + i) * stride));
-            let f: [f64; 4] = std::array::from_fn(|i| *xp[i].add(k) * inv);
-            for i in 0..4 {
-                *xp[i].add(k) = f[i];
+    let mut k = 0;
+    while k < n {
+        let (p, best) = pivot(a, n, stride, k);
+        if !(best.is_finite() && best > 0.0) {
+            return false;
+        }
+        piv[k] = p;
+        if p != k {
+            swap_rows(a, k, p);
+        }
+        if k + 1 == n {
+            break;
+        }
+        let k1 = k + 1;
+        let inv = 1.0 / a[k * stride + k];
+        // Step k on columns k and k + 1 of the rows below: the multipliers, and column k + 1
+        // as the second pivot's search needs it.
+        let u = a[k * stride + k1];
+        for row in a[k1 * stride..n * stride].chunks_exact_mut(stride) {
+            let f = row[k] * inv;
+            row[k] = f;
+            if f != 0.0 {
+                row[k1] -= f * u;
             }
-            if f.iter().all(|&x| x != 0.0) {
-                let fb = f.map(|x| _mm256_set1_pd(x));
-                let xp = xp.map(|p| p.add(j0));
+        }
+        let (p1, best1) = pivot(a, n, stride, k1);
+        if !(best1.is_finite() && best1 > 0.0) {
+            return false;
+        }
+        piv[k1] = p1;
+        if p1 != k1 {
+            swap_rows(a, k1, p1);
+        }
+        // The two pivot rows right of column k + 1 (zero left of it, from the aligned group
+        // that holds column k + 2), row k + 1 first finishing step k there.
+        let j0 = (k + 2) & !3;
+        let len = stride - j0;
+        let (tk, tk1) = pivot_row.split_at_mut(stride);
+        let f1 = a[k1 * stride + k];
+        for c in j0..stride {
+            let keep = c >= k + 2;
+            let (x, y) = (a[k1 * stride + c], a[k * stride + c]);
+            let x = if keep && f1 != 0.0 { x - f1 * y } else { x };
+            if keep {
+                a[k1 * stride + c] = x;
+            }
+            tk[c] = if keep { y } else { 0.0 };
+            tk1[c] = if keep { x } else { 0.0 };
+        }
+        let inv1 = 1.0 / a[k1 * stride + k1];
+        let (yk, yk1) = (tk.as_ptr().add(j0), tk1.as_ptr().add(j0));
+        // `x -= f y` over the `len` entries from `xp`.
+        let one = |xp: *mut f64, yp: *const f64, f: f64| {
+            let fb = _mm256_set1_pd(f);
+            let mut c = 0;
+            while c < len {
+                // SAFETY: c + 4 <= len: within the row (from column j0) and the pivot row copy.
+                let x = _mm256_loadu_pd(xp.add(c));
+                let y = _mm256_loadu_pd(yp.add(c));
+                _mm256_storeu_pd(xp.add(c), _mm256_sub_pd(x, _mm256_mul_pd(fb, y)));
+                c += 4;
+            }
+        };
+        // Row i (below k + 1): its second multiplier, then both updates where they apply.
+        let row_ptr = |a: &mut [f64], i: usize| a.as_mut_ptr().add(i * stride);
+        let multipliers = |xp: *mut f64| {
+            let (f, g) = (*xp.add(k), *xp.add(k1) * inv1);
+            *xp.add(k1) = g;
+            (f, g)
+        };
+        let mut i = k + 2;
+        while i + 4 <= n {
+            // (Plain loops: `array::map` and `from_fn` are not inlined into this AVX build.)
+            let base = row_ptr(a, i);
+            let mut xp = [base; 4];
+            let mut fg = [(0.0, 0.0); 4];
+            for r in 0..4 {
+                xp[r] = base.add(r * stride);
+                fg[r] = multipliers(xp[r]);
+            }
+            if fg.iter().all(|&(f, g)| f != 0.0 && g != 0.0) {
+                let mut fb = [_mm256_setzero_pd(); 4];
+                let mut gb = [_mm256_setzero_pd(); 4];
+                let mut xs = [base; 4];
+                for r in 0..4 {
+                    fb[r] = _mm256_set1_pd(fg[r].0);
+                    gb[r] = _mm256_set1_pd(fg[r].1);
+                    xs[r] = xp[r].add(j0);
+                }
+                let xp = xs;
                 let mut c = 0;
                 while c < len {
-                    let y = _mm256_loadu_pd(yp.add(c));
-                    for i in 0..4 {
-                        let x = _mm256_loadu_pd(xp[i].add(c));
-                        _mm256_storeu_pd(xp[i].add(c), _mm256_sub_pd(x, _mm256_mul_pd(fb[i], y)));
+                    // SAFETY: c + 4 <= len, within each row from column j0 and both copies.
+                    let (y0, y1) = (_mm256_loadu_pd(yk.add(c)), _mm256_loadu_pd(yk1.add(c)));
+                    for r in 0..4 {
+                        let x = _mm256_loadu_pd(xp[r].add(c));
+                        let x = _mm256_sub_pd(x, _mm256_mul_pd(fb[r], y0));
+                        let x = _mm256_sub_pd(x, _mm256_mul_pd(gb[r], y1));
+                        _mm256_storeu_pd(xp[r].add(c), x);
                     }
                     c += 4;
                 }
             } else {
-                for i in 0..4 {
-                    if f[i] != 0.0 {
-                        one(xp[i].add(j0), yp, len, f[i]);
+                for r in 0..4 {
+                    let (f, g) = fg[r];
+                    if f != 0.0 {
+                        one(xp[r].add(j0), yk, f);
+                    }
+                    if g != 0.0 {
+                        one(xp[r].add(j0), yk1, g);
                     }
                 }
             }
-            r += 4;
+            i += 4;
         }
-        while r < nrows {
-            // SAFETY: as above, for row r < nrows.
-            let xp = base.add(r * stride);
-            let f = *xp.add(k) * inv;
-            *xp.add(k) = f;
+        while i < n {
+            let xp = row_ptr(a, i);
+            let (f, g) = multipliers(xp);
             if f != 0.0 {
-                one(xp.add(j0), yp, len, f);
+                one(xp.add(j0), yk, f);
             }
-            r += 1;
+            if g != 0.0 {
+                one(xp.add(j0), yk1, g);
+            }
+            i += 1;
         }
-    })
+        k += 2;
+    }
+    true
 }
 
 /// [`lu_factor_padded`] with the elimination below the pivot supplied by the caller:
@@ -390,7 +485,7 @@ mod tests {
             for r in 0..n {
                 ap[r * stride..r * stride + n].copy_from_slice(&a0[r * n..(r + 1) * n]);
             }
-            let (mut pp, mut row, mut bp) = (vec![0; n], vec![0.0; stride], b0.clone());
+            let (mut pp, mut row, mut bp) = (vec![0; n], vec![0.0; 2 * stride], b0.clone());
             assert!(lu_factor_padded(&mut ap, n, stride, &mut pp, &mut row));
             lu_solve_padded(&ap, n, stride, &pp, &mut bp);
             assert_eq!(piv, pp, "n = {n}");
@@ -414,7 +509,7 @@ mod tests {
             2,
             4,
             &mut [0; 2],
-            &mut [0.0; 4]
+            &mut [0.0; 8]
         ));
     }
 

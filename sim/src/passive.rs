@@ -4,7 +4,7 @@
 use nalgebra::{Matrix3, Matrix6, Vector3};
 
 use crate::coords::{add_point_force, add_torque};
-use crate::kinematics::{spring_deflection, spring_frames, Pose};
+use crate::kinematics::{spring_frames, Pose, SpringState};
 use crate::math::skew;
 use crate::model::{file::CubicMoment, BodyId, BodyKind, LoadFrame, Model, SpringId};
 
@@ -47,9 +47,19 @@ pub fn spring_elastic_wrench(
     poses: &[Pose],
     s: SpringId,
 ) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+    spring_elastic_wrench_at(model, s, &SpringState::new(model, poses, s))
+}
+
+/// [`spring_elastic_wrench`] at the spring's state `st` ([`SpringState::new`]).
+#[inline]
+pub fn spring_elastic_wrench_at(
+    model: &Model,
+    s: SpringId,
+    st: &SpringState,
+) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
     let sp = &model.springs;
-    let (d, phi) = spring_deflection(model, poses, s);
-    let (_, rp, oc, _) = spring_frames(model, poses, s);
+    let (d, phi) = (st.displacement, st.rotation);
+    let (rp, oc) = (st.parent_rotation, st.child_origin);
     let k = &sp.stiffness[s.0];
     let f_local = -k.component_mul(&d);
     let m = &sp.moment[s.0];
@@ -63,7 +73,19 @@ pub fn spring_elastic_wrench(
 
 /// Add the elastic generalized force of spring `s` to `q`.
 pub fn add_spring_elastic(model: &Model, poses: &[Pose], s: SpringId, q: &mut [f64]) {
-    let (o, f, m) = spring_elastic_wrench(model, poses, s);
+    add_spring_elastic_at(model, poses, s, &SpringState::new(model, poses, s), q);
+}
+
+/// [`add_spring_elastic`] with the spring's state `st` at `poses` ([`SpringState::new`]).
+#[inline]
+pub fn add_spring_elastic_at(
+    model: &Model,
+    poses: &[Pose],
+    s: SpringId,
+    st: &SpringState,
+    q: &mut [f64],
+) {
+    let (o, f, m) = spring_elastic_wrench_at(model, s, st);
     let sp = &model.springs;
     let (p, c) = (sp.parent[s.0], sp.child[s.0]);
     add_point_force(model, poses, c, &o, &f, q);
@@ -79,11 +101,22 @@ pub fn add_spring_elastic(model: &Model, poses: &[Pose], s: SpringId, q: &mut [f
 /// dynamic bodies (a kinematic end's coupling is not differentiated; see
 /// [`analytic_stiffness_applies`]).
 pub fn spring_stiffness(model: &Model, poses: &[Pose], s: SpringId) -> [[Matrix6<f64>; 2]; 2] {
+    spring_stiffness_at(model, poses, s, &SpringState::new(model, poses, s))
+}
+
+/// [`spring_stiffness`] with the spring's state `st` at `poses` ([`SpringState::new`]).
+#[inline]
+pub fn spring_stiffness_at(
+    model: &Model,
+    poses: &[Pose],
+    s: SpringId,
+    st: &SpringState,
+) -> [[Matrix6<f64>; 2]; 2] {
     let sp = &model.springs;
     let (p, c) = (sp.parent[s.0], sp.child[s.0]);
-    let (_, rpq, oc, _) = spring_frames(model, poses, s);
-    let (d, phi) = spring_deflection(model, poses, s);
-    let rp = rpq.to_rotation_matrix().into_inner();
+    let oc = st.child_origin;
+    let (d, phi) = (st.displacement, st.rotation);
+    let rp = st.parent_matrix;
     let kd = &sp.stiffness[s.0];
     let mc = &sp.moment[s.0];
     let f = rp * (-kd.component_mul(&d));
@@ -229,9 +262,18 @@ pub fn spring_damping_world(
     poses: &[Pose],
     s: SpringId,
 ) -> (Matrix3<f64>, Matrix3<f64>) {
+    spring_damping_world_at(model, s, &SpringState::new(model, poses, s))
+}
+
+/// [`spring_damping_world`] at the spring's state `st` ([`SpringState::new`]).
+#[inline]
+pub fn spring_damping_world_at(
+    model: &Model,
+    s: SpringId,
+    st: &SpringState,
+) -> (Matrix3<f64>, Matrix3<f64>) {
     let sp = &model.springs;
-    let (_, rp, _, _) = spring_frames(model, poses, s);
-    let r = rp.to_rotation_matrix().into_inner();
+    let r = st.parent_matrix;
     let ct = r * Matrix3::from_diagonal(&sp.damping[s.0]) * r.transpose();
     let cr = r * Matrix3::from_diagonal(&sp.rot_damping[s.0]) * r.transpose();
     (ct, cr)
