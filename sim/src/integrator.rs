@@ -14,7 +14,7 @@
 //! term are left out of the matrix (they are evaluated exactly in Q). Activation advances first,
 //! with the exact first-order update, so the excitation acts through the new activation.
 
-use nalgebra::{Matrix6, UnitQuaternion, Vector3};
+use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::data::{Data, Divergence};
 use crate::forward::{forward, gather_velocity};
@@ -25,8 +25,8 @@ use crate::model::{BodyId, Model, SpringId};
 use crate::muscle::activation_decay;
 use crate::passive::{
     add_gravity, add_gyroscopic, add_loads, add_spring_elastic, add_spring_elastic_at,
-    analytic_stiffness_applies, load_stiffness, spring_damping_world_at, spring_stiffness_at,
-    spring_twist_rows, world_inertia,
+    analytic_stiffness_applies, load_stiffness, spring_damping_world_at, spring_stiffness_rows_at,
+    spring_twist_rows, world_inertia, Rows6,
 };
 use crate::SimParams;
 
@@ -313,13 +313,10 @@ fn assemble_elastic_stiffness(
     }
     let h2 = params.timestep * params.timestep;
     let nv = model.nv();
-    let mut add_block = |rk: usize, ck: usize, k: &Matrix6<f64>| {
-        // Rows of K as contiguous columns of its transpose (nalgebra stores by column).
-        let kt = k.transpose();
+    let mut add_block = |rk: usize, ck: usize, k: &Rows6| {
         let uc: &[f64; 6] = u0[6 * ck..6 * ck + 6].try_into().expect("six");
-        for i in 0..6 {
+        for (i, krow) in k.iter().enumerate() {
             let r = 6 * rk + i;
-            let krow: &[f64; 6] = kt.as_slice()[6 * i..6 * i + 6].try_into().expect("six");
             let hk: [f64; 6] = std::array::from_fn(|j| h2 * krow[j]);
             let arow: &mut [f64; 6] = (&mut a[r * nv + 6 * ck..r * nv + 6 * ck + 6])
                 .try_into()
@@ -334,7 +331,7 @@ fn assemble_elastic_stiffness(
     };
     let sp = &model.springs;
     for s in 0..sp.name.len() {
-        let k = spring_stiffness_at(model, &data.poses, SpringId(s), &data.spring_states[s]);
+        let k = spring_stiffness_rows_at(model, &data.poses, SpringId(s), &data.spring_states[s]);
         let ends = [sp.child[s], sp.parent[s]].map(|b| model.bodies.dof_index[b.0]);
         for (ri, rk) in ends.iter().enumerate() {
             for (ci, ck) in ends.iter().enumerate() {
@@ -346,7 +343,8 @@ fn assemble_elastic_stiffness(
     }
     for l in 0..model.loads.len() {
         if let Some(kb) = model.bodies.dof_index[model.loads[l].body.0] {
-            add_block(kb, kb, &load_stiffness(model, &data.poses, l));
+            let k = load_stiffness(model, &data.poses, l);
+            add_block(kb, kb, &std::array::from_fn(|i| std::array::from_fn(|j| k[(i, j)])));
         }
     }
 }

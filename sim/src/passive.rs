@@ -112,6 +112,21 @@ pub fn spring_stiffness_at(
     s: SpringId,
     st: &SpringState,
 ) -> [[Matrix6<f64>; 2]; 2] {
+    spring_stiffness_rows_at(model, poses, s, st)
+        .map(|col| col.map(|k| Matrix6::from_fn(|i, j| k[i][j])))
+}
+
+/// A 6 x 6 block by rows.
+pub(crate) type Rows6 = [[f64; 6]; 6];
+
+/// [`spring_stiffness_at`] with each block by rows (what the step's assembly adds row by row).
+#[inline]
+pub(crate) fn spring_stiffness_rows_at(
+    model: &Model,
+    poses: &[Pose],
+    s: SpringId,
+    st: &SpringState,
+) -> [[Rows6; 2]; 2] {
     let sp = &model.springs;
     let (p, c) = (sp.parent[s.0], sp.child[s.0]);
     let oc = st.child_origin;
@@ -137,11 +152,15 @@ pub fn spring_stiffness_at(
     let (xrc, xrp) = (skew(&(oc - com(c))), skew(&(oc - com(p))));
     let (xf, xm) = (skew(&f), skew(&m));
     let block = |lv: Matrix3<f64>, lw: Matrix3<f64>, av: Matrix3<f64>, aw: Matrix3<f64>| {
-        let mut b = Matrix6::zeros();
-        b.fixed_view_mut::<3, 3>(0, 0).copy_from(&lv);
-        b.fixed_view_mut::<3, 3>(0, 3).copy_from(&lw);
-        b.fixed_view_mut::<3, 3>(3, 0).copy_from(&av);
-        b.fixed_view_mut::<3, 3>(3, 3).copy_from(&aw);
+        let mut b = [[0.0; 6]; 6];
+        for i in 0..3 {
+            for j in 0..3 {
+                b[i][j] = lv[(i, j)];
+                b[i][3 + j] = lw[(i, j)];
+                b[3 + i][j] = av[(i, j)];
+                b[3 + i][3 + j] = aw[(i, j)];
+            }
+        }
         b
     };
     // Child motion (v, w) moves the child attachment by v + w x r_c and turns the relative
