@@ -44,7 +44,7 @@ fn main() {
     let model = sim::model::builtin::load("lumbar-spine").expect("model");
     let env = Env::new(model.clone(), cfg.clone(), Some(0)).expect("env");
     let scaled = env.model().clone();
-    let task = SpineTask::new(&scaled).expect("spine");
+    let mut task = SpineTask::new(&scaled).expect("spine");
     println!(
         "config: strength {:?}, scale {:?}, delta_t {}, range {:?}",
         cfg.strength, cfg.tracking_scale, cfg.delta_t, cfg.target_range.flexion_deg

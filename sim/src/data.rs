@@ -211,6 +211,13 @@ impl Data {
 
     /// Back to the reference pose, at rest, zero activation and excitation, time 0.
     pub fn reset(&mut self, model: &Model) {
+        self.reset_state(model);
+        crate::forward(model, self);
+    }
+
+    /// [`Data::reset`] without bringing the derived arrays up to date (call
+    /// [`crate::forward`] after changing the state further).
+    pub(crate) fn reset_state(&mut self, model: &Model) {
         let fresh = reference_poses(model);
         self.poses.copy_from_slice(&fresh);
         self.com_velocity
@@ -225,7 +232,6 @@ impl Data {
         self.time = 0.0;
         self.steps = 0;
         self.divergence = None;
-        crate::forward(model, self);
     }
 
     /// World position of a body's centre of mass.

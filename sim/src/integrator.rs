@@ -344,7 +344,11 @@ fn assemble_elastic_stiffness(
     for l in 0..model.loads.len() {
         if let Some(kb) = model.bodies.dof_index[model.loads[l].body.0] {
             let k = load_stiffness(model, &data.poses, l);
-            add_block(kb, kb, &std::array::from_fn(|i| std::array::from_fn(|j| k[(i, j)])));
+            add_block(
+                kb,
+                kb,
+                &std::array::from_fn(|i| std::array::from_fn(|j| k[(i, j)])),
+            );
         }
     }
 }

@@ -59,6 +59,18 @@ pub fn place_on_springs(
     orientation: impl Fn(BodyId) -> UnitQuaternion<f64>,
 ) -> Data {
     let mut data = Data::new(model);
+    place_on_springs_in(model, &mut data, orientation);
+    data
+}
+
+/// [`place_on_springs`] into an existing simulation of `model` (reset first; for callers that
+/// place many postures).
+pub fn place_on_springs_in(
+    model: &Model,
+    data: &mut Data,
+    orientation: impl Fn(BodyId) -> UnitQuaternion<f64>,
+) {
+    data.reset_state(model);
     let sp = &model.springs;
     let mut placed: Vec<bool> = (0..model.bodies.name.len())
         .map(|b| model.bodies.dof_index[b].is_none())
@@ -76,8 +88,7 @@ pub fn place_on_springs(
             placed[c.0] = true;
         }
     }
-    crate::forward(model, &mut data);
-    data
+    crate::forward(model, data);
 }
 
 /// For each spring, the moment about its joint of the generalized forces `q` acting on the
@@ -89,20 +100,52 @@ pub fn joint_moments(model: &Model, data: &Data, q: &[f64]) -> Vec<f64> {
 /// [`joint_moments`] with the bodies above each spring given (`bodies_above`, computed once by
 /// callers that take many moments of one posture).
 fn joint_moments_above(model: &Model, data: &Data, q: &[f64], above: &[Vec<usize>]) -> Vec<f64> {
-    let sp = &model.springs;
-    let mut out = Vec::with_capacity(3 * sp.name.len());
-    for s in 0..sp.name.len() {
-        let joint = data.poses[sp.parent[s].0].point(&sp.parent_offset[s]);
-        let mut m = Vector3::zeros();
-        for &k in &above[s] {
-            let b = model.dynamic[k];
-            let f = Vector3::new(q[6 * k], q[6 * k + 1], q[6 * k + 2]);
-            let t = Vector3::new(q[6 * k + 3], q[6 * k + 4], q[6 * k + 5]);
-            m += (data.com_position(model, b) - joint).cross(&f) + t;
-        }
-        out.extend(m.iter());
-    }
+    let arms = MomentArms::new(model, data, above);
+    let mut out = vec![0.0; 3 * model.springs.name.len()];
+    arms.moments(q, &mut out);
     out
+}
+
+/// What [`joint_moments_above`] takes from the posture, computed once for the moments of many
+/// force vectors: each spring's joint and, per spring, the arms from it to the centres of mass
+/// of the dynamic bodies above it.
+struct MomentArms<'a> {
+    above: &'a [Vec<usize>],
+    /// Per spring, `com(body k) - joint` for each k of `above[s]`, in that order.
+    arms: Vec<Vec<Vector3<f64>>>,
+}
+
+impl<'a> MomentArms<'a> {
+    fn new(model: &Model, data: &Data, above: &'a [Vec<usize>]) -> Self {
+        let sp = &model.springs;
+        let arms = (0..sp.name.len())
+            .map(|s| {
+                let joint = data.poses[sp.parent[s].0].point(&sp.parent_offset[s]);
+                (above[s].iter())
+                    .map(|&k| data.com_position(model, model.dynamic[k]) - joint)
+                    .collect()
+            })
+            .collect();
+        Self { above, arms }
+    }
+
+    /// The joint moments of `q` into `out` (`[3 * springs]`).
+    fn moments(&self, q: &[f64], out: &mut [f64]) {
+        for ((ks, arms), o) in self
+            .above
+            .iter()
+            .zip(&self.arms)
+            .zip(out.chunks_exact_mut(3))
+        {
+            let mut m = Vector3::zeros();
+            for (&k, arm) in ks.iter().zip(arms) {
+                let f = Vector3::new(q[6 * k], q[6 * k + 1], q[6 * k + 2]);
+                let t = Vector3::new(q[6 * k + 3], q[6 * k + 4], q[6 * k + 5]);
+                m += arm.cross(&f) + t;
+            }
+            o.copy_from_slice(m.as_slice());
+        }
+    }
 }
 
 /// Dynamic-body indices carried by each spring's child (the child included).
@@ -132,13 +175,17 @@ fn bodies_above(model: &Model) -> Vec<Vec<usize>> {
 /// The rigid-tendon forces of every muscle at the posture's lengths and zero speed, as
 /// `passive[m] + a gain[m]` (N).
 fn rigid_tendon_forces(model: &Model, data: &Data) -> (Vec<f64>, Vec<f64>) {
-    (0..model.num_muscles())
-        .map(|m| {
-            let params = crate::forward::muscle_params(model, m);
-            let parts = crate::muscle::tendon_parts(&params, data.muscle_length[m], 0.0);
-            (parts.gain, parts.passive)
-        })
-        .unzip()
+    let nm = model.num_muscles();
+    let mut parts = vec![crate::muscle::TendonParts::default(); nm];
+    // All muscles at once (the same bits as `tendon_parts` one at a time).
+    crate::muscle::tendon_parts_batch(
+        &crate::forward::muscle_arrays(model),
+        &data.muscle_scales,
+        &data.muscle_length,
+        &vec![0.0; nm],
+        &mut parts,
+    );
+    parts.iter().map(|p| (p.gain, p.passive)).unzip()
 }
 
 /// The moment balance of the posture of `data` at rest with rigid tendons: `m0` (gravity, loads,
@@ -168,6 +215,7 @@ pub fn moment_balance_with(
         add_spring_elastic(model, &data.poses, SpringId(s), &mut q0);
     }
     let above = bodies_above(model);
+    let arms = MomentArms::new(model, data, &above);
     let mut g = DMatrix::zeros(3 * ns, nm);
     let mut qa = vec![0.0; nv];
     for m in 0..nm {
@@ -177,12 +225,10 @@ pub fn moment_balance_with(
             .zip(row)
             .for_each(|(q, j)| *q -= passive[m] * j);
         qa.iter_mut().zip(row).for_each(|(q, j)| *q = -gain[m] * j);
-        g.set_column(
-            m,
-            &DVector::from_vec(joint_moments_above(model, data, &qa, &above)),
-        );
+        arms.moments(&qa, g.column_mut(m).as_mut_slice());
     }
-    let m0 = DVector::from_vec(joint_moments_above(model, data, &q0, &above));
+    let mut m0 = DVector::zeros(3 * ns);
+    arms.moments(&q0, m0.as_mut_slice());
     (m0, g)
 }
 

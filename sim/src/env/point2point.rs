@@ -106,7 +106,7 @@ impl Task for PointTask {
     }
 
     fn draw_target(
-        &self,
+        &mut self,
         _model: &Model,
         cfg: &EnvConfig,
         rng: &mut ChaCha8Rng,
@@ -120,7 +120,7 @@ impl Task for PointTask {
         )
     }
 
-    fn holdable(&self, _model: &Model, _target: &Target, _max_activation: f64) -> Option<bool> {
+    fn holdable(&mut self, _model: &Model, _target: &Target, _max_activation: f64) -> Option<bool> {
         None
     }
 

@@ -57,6 +57,9 @@ pub struct SpineTask {
     pub target: SpineTarget,
     /// World target orientations of L1..L5.
     pub target_orientation: [UnitQuaternion<f64>; 5],
+    /// Scratch: the simulation that [`Task::holdable`] places target postures in (made on first
+    /// use, then reused: a reset checks at least one target).
+    probe: Option<Box<Data>>,
 }
 
 impl SpineTask {
@@ -74,6 +77,7 @@ impl SpineTask {
                 axial_rotation_deg: 0.0,
             },
             target_orientation: [UnitQuaternion::identity(); 5],
+            probe: None,
         };
         t.set_target(model, t.target);
         Some(t)
@@ -98,19 +102,31 @@ impl SpineTask {
     /// Set the target; L2..L5 take 4/5 .. 1/5 of L1's rotation vector.
     pub fn set_target(&mut self, model: &Model, target: SpineTarget) {
         self.target = target;
-        let rv = target_rotation(&target).scaled_axis();
-        for i in 0..5 {
+        self.target_orientation = self.orientations(model, &target);
+    }
+
+    /// World orientations of L1..L5 at `target`.
+    fn orientations(&self, model: &Model, target: &SpineTarget) -> [UnitQuaternion<f64>; 5] {
+        let rv = target_rotation(target).scaled_axis();
+        std::array::from_fn(|i| {
             let r = UnitQuaternion::from_scaled_axis(rv * SHARE[i]);
-            self.target_orientation[i] = r * model.bodies.ref_orientation[self.bodies[i].0];
-        }
+            r * model.bodies.ref_orientation[self.bodies[i].0]
+        })
     }
 
     /// A simulation at rest in the target posture: L1..L5 at their target orientations, every
     /// spring without translational deflection (see [`crate::statics`]).
     pub fn target_posture(&self, model: &Model) -> Data {
-        crate::statics::place_on_springs(model, |b| {
+        let mut data = Data::new(model);
+        self.place(model, &self.target_orientation, &mut data);
+        data
+    }
+
+    /// [`SpineTask::target_posture`] of L1..L5 at `orientation`, into `data`.
+    fn place(&self, model: &Model, orientation: &[UnitQuaternion<f64>; 5], data: &mut Data) {
+        crate::statics::place_on_springs_in(model, data, |b| {
             match self.bodies.iter().position(|x| *x == b) {
-                Some(i) => self.target_orientation[i],
+                Some(i) => orientation[i],
                 None => model.bodies.ref_orientation[b.0],
             }
         })
@@ -210,7 +226,7 @@ impl Task for SpineTask {
     }
 
     fn draw_target(
-        &self,
+        &mut self,
         model: &Model,
         cfg: &EnvConfig,
         rng: &mut ChaCha8Rng,
@@ -229,15 +245,19 @@ impl Task for SpineTask {
         }
     }
 
-    fn holdable(&self, model: &Model, target: &Target, max_activation: f64) -> Option<bool> {
+    fn holdable(&mut self, model: &Model, target: &Target, max_activation: f64) -> Option<bool> {
         let Target::Spine(s) = target else {
             return None;
         };
-        let mut probe = self.clone();
-        SpineTask::set_target(&mut probe, model, *s);
-        let hold = crate::statics::hold_within(model, &probe.target_posture(model), max_activation)
-            .ok()?;
-        Some(hold.holdable(crate::statics::HOLD_TOLERANCE))
+        let orientation = self.orientations(model, s);
+        let mut probe = self
+            .probe
+            .take()
+            .unwrap_or_else(|| Box::new(Data::new(model)));
+        self.place(model, &orientation, &mut probe);
+        let hold = crate::statics::hold_within(model, &probe, max_activation);
+        self.probe = Some(probe);
+        Some(hold.ok()?.holdable(crate::statics::HOLD_TOLERANCE))
     }
 
     fn check_target(&self, target: &Target) -> Result<(), ConfigError> {

@@ -72,7 +72,7 @@ pub trait Task: std::fmt::Debug + Send + Sync {
     /// Draw a target for a reset from the configured domain; with it, whether it can be held
     /// when the draw already knows ([`Task::holdable`]).
     fn draw_target(
-        &self,
+        &mut self,
         model: &Model,
         cfg: &EnvConfig,
         rng: &mut ChaCha8Rng,
@@ -121,7 +121,7 @@ pub trait Task: std::fmt::Debug + Send + Sync {
     /// Whether the muscles of `model` can hold `target` at rest with every activation at most
     /// `max_activation` (the moment residual under [`crate::statics::HOLD_TOLERANCE`]); `None`
     /// where the target is not a posture (point2point) or the check fails.
-    fn holdable(&self, model: &Model, target: &Target, max_activation: f64) -> Option<bool>;
+    fn holdable(&mut self, model: &Model, target: &Target, max_activation: f64) -> Option<bool>;
 
     /// A boxed copy.
     fn box_clone(&self) -> Box<dyn Task>;
