@@ -315,16 +315,8 @@ impl Env {
         seed: Option<u64>,
     ) -> Result<Env, ConfigError> {
         config.validate()?;
-        let factors = crate::model::strength::group_factors(&model, config.strength);
-        let model = if config.force_scale != 1.0 || factors.iter().any(|f| *f != 1.0) {
-            Arc::new(crate::model::strength::with_strength(
-                &model,
-                config.strength,
-                config.force_scale,
-            ))
-        } else {
-            model
-        };
+        let model =
+            crate::model::strength::shared_with_strength(&model, config.strength, config.force_scale);
         let nm = model.num_muscles();
         let task: Box<dyn Task> = if let Some(t) = SpineTask::new(&model) {
             Box::new(t)

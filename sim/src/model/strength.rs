@@ -7,6 +7,8 @@
 //! group: each fascicle of group g is scaled by (the paper's total of g) / (the model file's total
 //! of g). The figures and their sources are in `docs/model.md` ("Muscle strength").
 
+use std::sync::{Arc, Mutex, Weak};
+
 use serde::{Deserialize, Serialize};
 
 use super::Model;
@@ -76,9 +78,64 @@ pub fn with_strength(model: &Model, strength: Strength, force_scale: f64) -> Mod
     m
 }
 
+/// [`with_strength`] of `model` shared: every caller with the same base model (the same `Arc`),
+/// `strength` and `force_scale` gets the same `Arc` while one is alive, so the environments of a
+/// server share one scaled model (and its data stays in cache across them) instead of each
+/// holding a copy. The model itself when no force changes.
+pub fn shared_with_strength(model: &Arc<Model>, strength: Strength, force_scale: f64) -> Arc<Model> {
+    if force_scale == 1.0 && group_factors(model, strength).iter().all(|f| *f == 1.0) {
+        return model.clone();
+    }
+    /// A scaled model and what it was made from; both weak, so the cache keeps nothing alive.
+    struct Entry {
+        base: Weak<Model>,
+        strength: Strength,
+        force_scale: u64,
+        scaled: Weak<Model>,
+    }
+    static CACHE: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
+    let mut cache = CACHE.lock().unwrap_or_else(|p| p.into_inner());
+    // Entries whose base is gone go first, so that a live base's address names it alone.
+    cache.retain(|e| e.base.strong_count() > 0 && e.scaled.strong_count() > 0);
+    let found = cache.iter().find(|e| {
+        e.base.as_ptr() == Arc::as_ptr(model)
+            && e.strength == strength
+            && e.force_scale == force_scale.to_bits()
+    });
+    if let Some(scaled) = found.and_then(|e| e.scaled.upgrade()) {
+        return scaled;
+    }
+    let scaled = Arc::new(with_strength(model, strength, force_scale));
+    cache.push(Entry {
+        base: Arc::downgrade(model),
+        strength,
+        force_scale: force_scale.to_bits(),
+        scaled: Arc::downgrade(&scaled),
+    });
+    scaled
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn scaled_models_are_shared_while_alive() {
+        let base: Arc<Model> = crate::model::builtin::load("lumbar-spine").expect("model");
+        let a = shared_with_strength(&base, Strength::Paper, 1.0);
+        let b = shared_with_strength(&base, Strength::Paper, 1.0);
+        assert!(Arc::ptr_eq(&a, &b));
+        assert_eq!(a.muscles.max_force, with_strength(&base, Strength::Paper, 1.0).muscles.max_force);
+        let c = shared_with_strength(&base, Strength::Paper, 2.0);
+        assert!(!Arc::ptr_eq(&a, &c));
+        assert!(Arc::ptr_eq(&shared_with_strength(&base, Strength::Myotorso, 1.0), &base));
+        // Another base (even an equal one) gets its own.
+        let other = Arc::new((*base).clone());
+        assert!(!Arc::ptr_eq(&a, &shared_with_strength(&other, Strength::Paper, 1.0)));
+        drop((a, b));
+        let fresh = shared_with_strength(&base, Strength::Paper, 1.0);
+        assert_eq!(Arc::strong_count(&fresh), 1);
+    }
 
     #[test]
     fn paper_strength_gives_the_papers_group_totals() {
