@@ -5,7 +5,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::kinematics::{reference_poses, update_kinematic_bodies, Pose};
 use crate::model::{BodyId, BodyKind, Model};
-use crate::path::{max_points, PathPoint};
+use crate::path::PathPoint;
 
 /// Why a simulation was declared diverged.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -60,27 +60,17 @@ pub struct Data {
     /// Force parts and derivatives at the current length and speed, `[n_muscles]` (written by
     /// `forward`).
     pub muscle_parts: Vec<crate::muscle::TendonParts>,
-    /// Path points, muscle `m` in `path_points[path_slot[m]..path_slot[m] + path_count[m]]`.
+    /// Path points, muscle `m` in `path_points[path_slots()[m]..path_slots()[m] + path_count[m]]`.
     pub path_points: Vec<PathPoint>,
-    /// First slot of each muscle's path points, `[n_muscles + 1]`.
-    pub path_slot: Vec<usize>,
+    /// The model's layout (path slots, reach masks, unpacked paths, pair lists), shared by the
+    /// simulations of one model.
+    pub(crate) layout: std::sync::Arc<crate::layout::Layout>,
     /// Number of current path points per muscle, `[n_muscles]`.
     pub path_count: Vec<usize>,
     /// Length Jacobian rows (d length / d generalized velocity), `[n_muscles * nv]` row-major.
     pub length_jacobian: Vec<f64>,
     /// Bit k set when muscle m's path touches dynamic body k, `[n_muscles]`.
     pub touched: Vec<u64>,
-    /// Bit k set when muscle m's path can ever touch dynamic body k ([`crate::path::reach_mask`]):
-    /// its row is zero outside these blocks at every posture, `[n_muscles]`.
-    pub(crate) reach: Vec<u64>,
-    /// True when muscle m's path is points only (no wrap surface), `[n_muscles]`.
-    pub(crate) points_only: Vec<bool>,
-    /// Per path slot of those muscles, the point's body and body coordinates (the model's path
-    /// elements, unpacked for the forward stage), `[path slots]`.
-    pub(crate) straight_points: Vec<crate::forward::StraightPoint>,
-    /// The muscles whose path is one segment from a fixed body to a dynamic one, in groups of
-    /// four for the forward stage.
-    pub(crate) one_segment: crate::one_segment::OneSegmentMuscles,
     /// Scratch: each spring's frames and deflection at the poses of the step being assembled,
     /// `[n_springs]`.
     pub(crate) spring_states: Vec<crate::kinematics::SpringState>,
@@ -89,8 +79,6 @@ pub struct Data {
 
     /// Scratch: system matrix, factored in place by `step` (`[nv * nv]`).
     pub(crate) system: Vec<f64>,
-    /// Scratch: the muscles of each pair of reachable blocks, for the muscles' `J^T W J`.
-    pub(crate) muscle_pairs: crate::integrator::MusclePairs,
     /// Scratch: the system copied with rows padded to a multiple of four and factored in place,
     /// `[nv * padded_stride(nv)]` (padding columns stay zero).
     pub(crate) system_padded: Vec<f64>,
@@ -106,6 +94,9 @@ pub struct Data {
     pub(crate) velocity: Vec<f64>,
     /// Scratch: dQ/da per muscle is `-gain * J`; kept for FDAT, `[n_muscles]`.
     pub(crate) muscle_stiffness: Vec<f64>,
+    /// Scratch: each muscle's weight `h dT/dv + h^2 dT/dl` in the step's `J^T W J`,
+    /// `[n_muscles]`.
+    pub(crate) muscle_weight: Vec<f64>,
     /// Scratch: dT/dv per muscle, `[n_muscles]`.
     pub(crate) muscle_damping: Vec<f64>,
     /// Activation decay factor c of the last step (a1 = e + (a0 - e) c), `[n_muscles]`.
@@ -121,44 +112,24 @@ pub struct Data {
 impl Data {
     /// A simulation of `model` in its reference pose, at rest, with zero activation.
     pub fn new(model: &Model) -> Data {
+        Data::with_layout(
+            model,
+            std::sync::Arc::new(crate::layout::Layout::new(model)),
+        )
+    }
+
+    /// [`Data::new`] sharing the layout of every other simulation of `model`: environments
+    /// (`crate::env::Env`) use this, so a server holds one layout per model.
+    pub fn new_shared(model: &std::sync::Arc<Model>) -> Data {
+        Data::with_layout(model, crate::layout::Layout::shared(model))
+    }
+
+    /// [`Data::new`] with `layout` (`Layout::new(model)`, or a shared copy of it).
+    fn with_layout(model: &Model, layout: std::sync::Arc<crate::layout::Layout>) -> Data {
         let nm = model.num_muscles();
         let nd = model.num_dynamic();
         let nv = model.nv();
-        let mut path_slot = Vec::with_capacity(nm + 1);
-        let mut total = 0;
-        for m in 0..nm {
-            path_slot.push(total);
-            total += max_points(model, m);
-        }
-        path_slot.push(total);
-        // Paths of points only, their points unpacked per slot (the slots of other paths keep a
-        // placeholder that is never read).
-        let points_only: Vec<bool> = (0..nm)
-            .map(|m| {
-                (model.muscles.path_of(m).iter())
-                    .all(|e| matches!(e, crate::model::PathElement::Point { .. }))
-            })
-            .collect();
-        let placeholder = crate::forward::StraightPoint {
-            body: BodyId(0),
-            local: Vector3::zeros(),
-            target: crate::coords::Target::Nothing,
-        };
-        let mut straight_points = vec![placeholder; total];
-        for m in (0..nm).filter(|&m| points_only[m]) {
-            for (k, e) in model.muscles.path_of(m).iter().enumerate() {
-                if let crate::model::PathElement::Point { body, local } = *e {
-                    straight_points[path_slot[m] + k] = crate::forward::StraightPoint {
-                        body,
-                        local,
-                        target: crate::coords::Target::of(model, body),
-                    };
-                }
-            }
-        }
-        let reach: Vec<u64> = (0..nm).map(|m| crate::path::reach_mask(model, m)).collect();
-        let one_segment =
-            crate::one_segment::OneSegmentMuscles::new(&path_slot, &points_only, &straight_points);
+        let total = layout.path_slot[nm];
         let poses = reference_poses(model);
         let spring_states = (0..model.springs.name.len())
             .map(|s| crate::kinematics::SpringState::new(model, &poses, crate::model::SpringId(s)))
@@ -182,18 +153,13 @@ impl Data {
             fiber_length: vec![0.0; nm],
             muscle_parts: vec![crate::muscle::TendonParts::default(); nm],
             path_points: vec![PathPoint::default(); total],
-            path_slot,
+            layout,
             path_count: vec![0; nm],
             length_jacobian: vec![0.0; nm * nv],
             touched: vec![0; nm],
-            reach: reach.clone(),
-            one_segment,
             spring_states,
             muscle_scales: crate::muscle::MuscleScales::new(&crate::forward::muscle_arrays(model)),
-            straight_points,
-            points_only,
             system: vec![0.0; nv * nv],
-            muscle_pairs: crate::integrator::MusclePairs::new(model, &reach),
             system_padded: vec![0.0; nv * crate::linalg::padded_stride(nv)],
             pivot_row: vec![0.0; 2 * crate::linalg::padded_stride(nv)],
             pivots: vec![0; nv],
@@ -202,6 +168,7 @@ impl Data {
             velocity: vec![0.0; nv],
             muscle_stiffness: vec![0.0; nm],
             muscle_damping: vec![0.0; nm],
+            muscle_weight: vec![0.0; nm],
             activation_decay: vec![1.0; nm],
             activation_prev: vec![0.0; nm],
         };
@@ -288,9 +255,15 @@ impl Data {
         update_kinematic_bodies(model, &mut self.poses);
     }
 
+    /// First path slot of each muscle, `[n_muscles + 1]`: muscle m's current points are
+    /// `path_points[path_slots()[m]..][..path_count[m]]`.
+    pub fn path_slots(&self) -> &[usize] {
+        &self.layout.path_slot
+    }
+
     /// Current world path points of muscle `m`.
     pub fn muscle_path(&self, m: usize) -> &[PathPoint] {
-        let s = self.path_slot[m];
+        let s = self.layout.path_slot[m];
         &self.path_points[s..s + self.path_count[m]]
     }
 

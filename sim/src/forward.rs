@@ -58,17 +58,21 @@ fn path_update_inline(model: &Model, data: &mut Data) {
         poses,
         force_map,
         path_points,
-        path_slot,
+        layout,
         path_count,
         muscle_length,
         length_jacobian,
         touched,
-        reach,
-        straight_points,
-        points_only,
-        one_segment,
         ..
     } = data;
+    let crate::layout::Layout {
+        path_slot,
+        reach,
+        points_only,
+        straight_points,
+        one_segment,
+        ..
+    } = &**layout;
     let (poses, force_map) = (&poses[..], &*force_map);
     one_segment.update(
         poses,

@@ -450,8 +450,6 @@ pub(crate) struct MusclePairs {
     start: Vec<usize>,
     /// Muscle indices, ascending within each pair.
     muscles: Vec<usize>,
-    /// Each muscle's weight `h dT/dv + h^2 dT/dl`, `[n_muscles]`.
-    weight: Vec<f64>,
 }
 
 impl MusclePairs {
@@ -469,12 +467,7 @@ impl MusclePairs {
                 start[bi * nd + bj + 1] = muscles.len();
             }
         }
-        Self {
-            nd,
-            start,
-            muscles,
-            weight: vec![0.0; masks.len()],
-        }
+        Self { nd, start, muscles }
     }
 }
 
@@ -489,7 +482,7 @@ fn assemble_muscles_inline(
     pair_block: impl Fn(&[f64], usize, &[usize], &[f64], usize, usize) -> [[f64; 6]; 6],
 ) {
     let nv = model.nv();
-    let mut pairs = std::mem::take(&mut data.muscle_pairs);
+    let pairs = &data.layout.muscle_pairs;
     // The per-muscle arrays walked in step (no index checks in the loop).
     let muscles = (data.muscle_velocity.iter())
         .zip(&data.activation)
@@ -498,7 +491,7 @@ fn assemble_muscles_inline(
         .zip(data.length_jacobian.chunks_exact(nv))
         .zip(data.muscle_stiffness.iter_mut())
         .zip(data.muscle_damping.iter_mut())
-        .zip(pairs.weight.iter_mut());
+        .zip(data.muscle_weight.iter_mut());
     for (((((((&v, &act), parts), &mask), row), stiffness), damping), weight) in muscles {
         let (t, t_l, t_v) = (parts.force(act), parts.force_dl(act), parts.force_dv(act));
         *stiffness = t_l;
@@ -527,7 +520,7 @@ fn assemble_muscles_inline(
                 continue;
             }
             let (oi, oj) = (6 * bi, 6 * bj);
-            let acc = pair_block(&data.length_jacobian, nv, list, &pairs.weight, oi, oj);
+            let acc = pair_block(&data.length_jacobian, nv, list, &data.muscle_weight, oi, oj);
             if bi == bj {
                 // The upper triangle, mirrored: the block stays exactly symmetric.
                 for k in 0..6 {
@@ -552,7 +545,6 @@ fn assemble_muscles_inline(
             }
         }
     }
-    data.muscle_pairs = pairs;
 }
 
 /// Entries `c..c + 6` of row `r` of the `nv`-column row-major matrix `a`.
@@ -858,7 +850,7 @@ mod tests {
             step(&model, &params, &mut data, &e).expect("step");
             assert!(data.divergence.is_none());
             for m in 0..nm {
-                assert_eq!(data.touched[m] & !data.reach[m], 0, "muscle {m}");
+                assert_eq!(data.touched[m] & !data.layout.reach[m], 0, "muscle {m}");
             }
             if s % 10 != 9 {
                 continue;

@@ -34,6 +34,7 @@ pub mod fdat;
 pub mod forward;
 pub mod integrator;
 pub mod kinematics;
+mod layout;
 pub mod linalg;
 pub mod math;
 pub mod model;

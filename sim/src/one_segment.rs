@@ -306,7 +306,13 @@ mod tests {
         let params = crate::SimParams::with_timestep(model.timestep);
         let mut data = Data::new(&model);
         let (nm, nv) = (model.num_muscles(), model.nv());
-        let grouped = data.one_segment.member.iter().filter(|&&g| g).count();
+        let grouped = data
+            .layout
+            .one_segment
+            .member
+            .iter()
+            .filter(|&&g| g)
+            .count();
         assert!(grouped >= 100, "only {grouped} one-segment muscles");
         for s in 0..30 {
             let e: Vec<f64> = (0..nm)
@@ -314,15 +320,15 @@ mod tests {
                 .collect();
             crate::step(&model, &params, &mut data, &e).expect("step");
             assert!(data.divergence.is_none());
-            for m in (0..nm).filter(|&m| data.one_segment.member[m]) {
-                let (a, b) = (data.path_slot[m], data.path_slot[m + 1]);
+            for m in (0..nm).filter(|&m| data.layout.one_segment.member[m]) {
+                let (a, b) = (data.path_slots()[m], data.path_slots()[m + 1]);
                 let mut out = vec![PathPoint::default(); b - a];
                 let mut row = vec![0.0; nv];
                 let length = straight_path(
                     &model,
                     &data.poses,
                     &data.force_map,
-                    &data.straight_points[a..b],
+                    &data.layout.straight_points[a..b],
                     &mut out,
                     &mut row,
                 );
@@ -342,7 +348,7 @@ mod tests {
             }
             #[cfg(target_arch = "x86_64")]
             if std::arch::is_x86_feature_detected!("avx") {
-                for g in &data.one_segment.groups {
+                for g in &data.layout.one_segment.groups {
                     let (fixed, moving) = (&data.poses[g.fixed.0], &data.poses[g.moving.0]);
                     let com = data.force_map.com(g.moving);
                     let p = segment(g, fixed, moving, &com);

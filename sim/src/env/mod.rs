@@ -315,8 +315,11 @@ impl Env {
         seed: Option<u64>,
     ) -> Result<Env, ConfigError> {
         config.validate()?;
-        let model =
-            crate::model::strength::shared_with_strength(&model, config.strength, config.force_scale);
+        let model = crate::model::strength::shared_with_strength(
+            &model,
+            config.strength,
+            config.force_scale,
+        );
         let nm = model.num_muscles();
         let task: Box<dyn Task> = if let Some(t) = SpineTask::new(&model) {
             Box::new(t)
@@ -374,7 +377,7 @@ impl Env {
         };
         let action_space = BoxSpace::uniform(action_names.len(), 0.0, 1.0);
         let params = SimParams::with_timestep(model.timestep);
-        let data = Data::new(&model);
+        let data = Data::new_shared(&model);
         let mut env = Env {
             params,
             config,

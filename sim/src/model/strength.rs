@@ -82,7 +82,11 @@ pub fn with_strength(model: &Model, strength: Strength, force_scale: f64) -> Mod
 /// `strength` and `force_scale` gets the same `Arc` while one is alive, so the environments of a
 /// server share one scaled model (and its data stays in cache across them) instead of each
 /// holding a copy. The model itself when no force changes.
-pub fn shared_with_strength(model: &Arc<Model>, strength: Strength, force_scale: f64) -> Arc<Model> {
+pub fn shared_with_strength(
+    model: &Arc<Model>,
+    strength: Strength,
+    force_scale: f64,
+) -> Arc<Model> {
     if force_scale == 1.0 && group_factors(model, strength).iter().all(|f| *f == 1.0) {
         return model.clone();
     }
@@ -125,13 +129,22 @@ mod tests {
         let a = shared_with_strength(&base, Strength::Paper, 1.0);
         let b = shared_with_strength(&base, Strength::Paper, 1.0);
         assert!(Arc::ptr_eq(&a, &b));
-        assert_eq!(a.muscles.max_force, with_strength(&base, Strength::Paper, 1.0).muscles.max_force);
+        assert_eq!(
+            a.muscles.max_force,
+            with_strength(&base, Strength::Paper, 1.0).muscles.max_force
+        );
         let c = shared_with_strength(&base, Strength::Paper, 2.0);
         assert!(!Arc::ptr_eq(&a, &c));
-        assert!(Arc::ptr_eq(&shared_with_strength(&base, Strength::Myotorso, 1.0), &base));
+        assert!(Arc::ptr_eq(
+            &shared_with_strength(&base, Strength::Myotorso, 1.0),
+            &base
+        ));
         // Another base (even an equal one) gets its own.
         let other = Arc::new((*base).clone());
-        assert!(!Arc::ptr_eq(&a, &shared_with_strength(&other, Strength::Paper, 1.0)));
+        assert!(!Arc::ptr_eq(
+            &a,
+            &shared_with_strength(&other, Strength::Paper, 1.0)
+        ));
         drop((a, b));
         let fresh = shared_with_strength(&base, Strength::Paper, 1.0);
         assert_eq!(Arc::strong_count(&fresh), 1);

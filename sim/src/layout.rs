@@ -1,0 +1,111 @@
+//! What the forward stage and the step derive from a model's structure alone: where each
+//! muscle's path points go, which blocks each muscle can reach, the unpacked points of the paths
+//! of points only, the one-segment muscles' groups and the muscle pair lists. Built once per
+//! model ([`Layout::new`]) and shared by every simulation of it ([`Layout::shared`]): one copy
+//! per server instead of one per environment, which keeps it in cache while a batch steps many
+//! environments.
+
+use std::sync::{Arc, Mutex, Weak};
+
+use nalgebra::Vector3;
+
+use crate::coords::Target;
+use crate::forward::StraightPoint;
+use crate::integrator::MusclePairs;
+use crate::model::{BodyId, PathElement};
+use crate::one_segment::OneSegmentMuscles;
+use crate::Model;
+
+/// A model's layout (see the module docs).
+#[derive(Debug, Clone)]
+pub(crate) struct Layout {
+    /// First path slot of each muscle, `[n_muscles + 1]`: muscle m's points lie in slots
+    /// `path_slot[m]..path_slot[m + 1]` (its most points at any posture).
+    pub path_slot: Vec<usize>,
+    /// Bit k set when muscle m's path can ever touch dynamic body k ([`crate::path::reach_mask`]):
+    /// its Jacobian row is zero outside these blocks at every posture, `[n_muscles]`.
+    pub reach: Vec<u64>,
+    /// True when muscle m's path is points only (no wrap surface), `[n_muscles]`.
+    pub points_only: Vec<bool>,
+    /// Per path slot of those muscles, the point's body, body coordinates and force target
+    /// (the slots of other paths hold a placeholder that is never read), `[path slots]`.
+    pub straight_points: Vec<StraightPoint>,
+    /// The muscles whose path is one segment from a fixed body to a dynamic one, in groups of
+    /// four.
+    pub one_segment: OneSegmentMuscles,
+    /// The muscles of each pair of reachable blocks, for the muscles' `J^T W J`.
+    pub muscle_pairs: MusclePairs,
+}
+
+impl Layout {
+    /// The layout of `model`.
+    pub fn new(model: &Model) -> Self {
+        let nm = model.num_muscles();
+        let mut path_slot = Vec::with_capacity(nm + 1);
+        let mut total = 0;
+        for m in 0..nm {
+            path_slot.push(total);
+            total += crate::path::max_points(model, m);
+        }
+        path_slot.push(total);
+        let points_only: Vec<bool> = (0..nm)
+            .map(|m| {
+                (model.muscles.path_of(m).iter()).all(|e| matches!(e, PathElement::Point { .. }))
+            })
+            .collect();
+        let placeholder = StraightPoint {
+            body: BodyId(0),
+            local: Vector3::zeros(),
+            target: Target::Nothing,
+        };
+        let mut straight_points = vec![placeholder; total];
+        for m in (0..nm).filter(|&m| points_only[m]) {
+            for (k, e) in model.muscles.path_of(m).iter().enumerate() {
+                if let PathElement::Point { body, local } = *e {
+                    straight_points[path_slot[m] + k] = StraightPoint {
+                        body,
+                        local,
+                        target: Target::of(model, body),
+                    };
+                }
+            }
+        }
+        let reach: Vec<u64> = (0..nm).map(|m| crate::path::reach_mask(model, m)).collect();
+        let one_segment = OneSegmentMuscles::new(&path_slot, &points_only, &straight_points);
+        let muscle_pairs = MusclePairs::new(model, &reach);
+        Self {
+            path_slot,
+            reach,
+            points_only,
+            straight_points,
+            one_segment,
+            muscle_pairs,
+        }
+    }
+
+    /// The layout of `model`, shared: every caller with the same model (the same `Arc`) gets
+    /// the same layout while one is alive.
+    pub fn shared(model: &Arc<Model>) -> Arc<Layout> {
+        /// A layout and its model, both weak, so that the cache keeps neither alive.
+        struct Entry {
+            model: Weak<Model>,
+            layout: Weak<Layout>,
+        }
+        static CACHE: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
+        let mut cache = CACHE.lock().unwrap_or_else(|p| p.into_inner());
+        // Entries of dropped models go first, so that a live model's address names it alone.
+        cache.retain(|e| e.model.strong_count() > 0 && e.layout.strong_count() > 0);
+        let found = cache
+            .iter()
+            .find(|e| e.model.as_ptr() == Arc::as_ptr(model));
+        if let Some(layout) = found.and_then(|e| e.layout.upgrade()) {
+            return layout;
+        }
+        let layout = Arc::new(Layout::new(model));
+        cache.push(Entry {
+            model: Arc::downgrade(model),
+            layout: Arc::downgrade(&layout),
+        });
+        layout
+    }
+}
