@@ -540,16 +540,18 @@ impl HermiteTable {
         let three_t = mul(_mm256_set1_pd(3.0), t);
         let mut slope = mul(add(c1, mul(t, add(two_c2, mul(three_t, c3)))), inv_h);
         // Straight lines outside the domain (the low side last, so that it wins, as in `eval`):
-        // value y0 + k (x - x0), slope k.
+        // value y0 + k (x - x0), slope k; skipped when every lane lies inside.
         let high = _mm256_cmp_pd::<_CMP_GE_OQ>(xv, _mm256_set1_pd(self.hi));
-        for (mask, x0, (y0, k)) in [(high, self.hi, self.high), (low, self.lo, self.low)] {
-            let k = _mm256_set1_pd(k);
-            let line = add(
-                _mm256_set1_pd(y0),
-                mul(k, _mm256_sub_pd(xv, _mm256_set1_pd(x0))),
-            );
-            value = _mm256_blendv_pd(value, line, mask);
-            slope = _mm256_blendv_pd(slope, k, mask);
+        if _mm256_movemask_pd(_mm256_or_pd(low, high)) != 0 {
+            for (mask, x0, (y0, k)) in [(high, self.hi, self.high), (low, self.lo, self.low)] {
+                let k = _mm256_set1_pd(k);
+                let line = add(
+                    _mm256_set1_pd(y0),
+                    mul(k, _mm256_sub_pd(xv, _mm256_set1_pd(x0))),
+                );
+                value = _mm256_blendv_pd(value, line, mask);
+                slope = _mm256_blendv_pd(slope, k, mask);
+            }
         }
         let (mut v, mut d) = ([0.0; 4], [0.0; 4]);
         _mm256_storeu_pd(v.as_mut_ptr(), value);
