@@ -30,6 +30,7 @@ import datetime
 import json
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import time
@@ -244,6 +245,12 @@ def main() -> None:
     line(f"MyoSuite {args.myosuite_env}, gymnasium AsyncVectorEnv, {n} workers", "myoN", n, "oursN")
     print(f"\nratio against MuJoCo: {best['mj1'] / best['ours1']:.1f} on one core, "
           f"{best['mjN'] / best['oursN']:.1f} on {n} cores (goal: 20)")  # fmt: skip
+    # The machine's speed can change between repeats (a neighbour starts or stops): the ratio of
+    # the two rows measured back to back in each repeat is steadier than the ratio of the bests.
+    for label, ours, peer in (("one core", "ours1", "mj1"), (f"{n} cores", "oursN", "mjN")):
+        ratios = sorted(p / o for o, p in zip(rows[ours], rows[peer], strict=True))
+        print(f"per-repeat ratio (MuJoCo / this project, measured back to back), {label}: "
+              f"median {statistics.median(ratios):.1f}, range {ratios[0]:.1f} to {ratios[-1]:.1f}")  # fmt: skip
 
 
 if __name__ == "__main__":
