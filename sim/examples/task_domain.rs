@@ -44,7 +44,8 @@ fn main() {
     let model = sim::model::builtin::load("lumbar-spine").expect("model");
     let env = Env::new(model.clone(), cfg.clone(), Some(0)).expect("env");
     let scaled = env.model().clone();
-    let mut task = SpineTask::new(&scaled).expect("spine");
+    let task = SpineTask::new(&scaled).expect("spine");
+    let mut probe = sim::Data::new(&scaled);
     println!(
         "config: strength {:?}, scale {:?}, delta_t {}, range {:?}",
         cfg.strength, cfg.tracking_scale, cfg.delta_t, cfg.target_range.flexion_deg
@@ -60,7 +61,7 @@ fn main() {
                     flexion_deg: *f,
                     ..Default::default()
                 });
-                task.holdable(&scaled, &t, cfg.hold_max_activation) == Some(true)
+                task.holdable(&scaled, &t, cfg.hold_max_activation, &mut probe) == Some(true)
             })
             .collect();
         let per = t0.elapsed().as_secs_f64() * 1e3 / grid.len() as f64;

@@ -304,6 +304,9 @@ pub struct Env {
     action_names: Vec<String>,
     /// FDAT warm start and scratch.
     tracker: crate::fdat::Tracker,
+    /// Scratch: the simulation that a reset places target postures in to check that they can
+    /// be held (made at the first reset that checks one).
+    probe: Option<Box<Data>>,
 }
 
 impl Env {
@@ -394,6 +397,7 @@ impl Env {
             action_of,
             action_names,
             tracker: crate::fdat::Tracker::default(),
+            probe: None,
             model,
         };
         env.reset(seed, None)?;
@@ -468,9 +472,11 @@ impl Env {
         self.prev_excitation.iter_mut().for_each(|e| *e = 0.0);
         self.episode_steps = 0;
         self.tracker.reset();
+        let model = &self.model;
+        let probe = (self.probe).get_or_insert_with(|| Box::new(Data::new_shared(model)));
         let (drawn, known) = self
             .task
-            .draw_target(&self.model, &self.config, &mut self.rng);
+            .draw_target(model, &self.config, &mut self.rng, probe);
         let (chosen, holdable) = match target {
             None => (drawn, known),
             Some(t) => {
@@ -480,7 +486,7 @@ impl Env {
         };
         let holdable = holdable.or_else(|| {
             self.task
-                .holdable(&self.model, &chosen, self.config.hold_max_activation)
+                .holdable(model, &chosen, self.config.hold_max_activation, probe)
         });
         self.task.set_target(&self.model, &chosen);
         self.observe();

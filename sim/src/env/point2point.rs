@@ -106,10 +106,11 @@ impl Task for PointTask {
     }
 
     fn draw_target(
-        &mut self,
+        &self,
         _model: &Model,
         cfg: &EnvConfig,
         rng: &mut ChaCha8Rng,
+        _probe: &mut Data,
     ) -> (Target, Option<bool>) {
         let p = self.draw_position(cfg, rng);
         (
@@ -120,7 +121,13 @@ impl Task for PointTask {
         )
     }
 
-    fn holdable(&mut self, _model: &Model, _target: &Target, _max_activation: f64) -> Option<bool> {
+    fn holdable(
+        &self,
+        _model: &Model,
+        _target: &Target,
+        _max_activation: f64,
+        _probe: &mut Data,
+    ) -> Option<bool> {
         None
     }
 

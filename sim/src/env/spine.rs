@@ -57,9 +57,6 @@ pub struct SpineTask {
     pub target: SpineTarget,
     /// World target orientations of L1..L5.
     pub target_orientation: [UnitQuaternion<f64>; 5],
-    /// Scratch: the simulation that [`Task::holdable`] places target postures in (made on first
-    /// use, then reused: a reset checks at least one target).
-    probe: Option<Box<Data>>,
 }
 
 impl SpineTask {
@@ -77,7 +74,6 @@ impl SpineTask {
                 axial_rotation_deg: 0.0,
             },
             target_orientation: [UnitQuaternion::identity(); 5],
-            probe: None,
         };
         t.set_target(model, t.target);
         Some(t)
@@ -226,17 +222,18 @@ impl Task for SpineTask {
     }
 
     fn draw_target(
-        &mut self,
+        &self,
         model: &Model,
         cfg: &EnvConfig,
         rng: &mut ChaCha8Rng,
+        probe: &mut Data,
     ) -> (Target, Option<bool>) {
         match cfg.target_sampling {
             TargetSampling::Uniform => (Target::Spine(SpineTask::draw_uniform(cfg, rng)), None),
             TargetSampling::Holdable => {
                 for _ in 0..MAX_TARGET_TRIES {
                     let t = Target::Spine(SpineTask::draw_uniform(cfg, rng));
-                    if self.holdable(model, &t, cfg.hold_max_activation) == Some(true) {
+                    if self.holdable(model, &t, cfg.hold_max_activation, probe) == Some(true) {
                         return (t, Some(true));
                     }
                 }
@@ -245,19 +242,19 @@ impl Task for SpineTask {
         }
     }
 
-    fn holdable(&mut self, model: &Model, target: &Target, max_activation: f64) -> Option<bool> {
+    fn holdable(
+        &self,
+        model: &Model,
+        target: &Target,
+        max_activation: f64,
+        probe: &mut Data,
+    ) -> Option<bool> {
         let Target::Spine(s) = target else {
             return None;
         };
-        let orientation = self.orientations(model, s);
-        let mut probe = self
-            .probe
-            .take()
-            .unwrap_or_else(|| Box::new(Data::new(model)));
-        self.place(model, &orientation, &mut probe);
-        let hold = crate::statics::hold_within(model, &probe, max_activation);
-        self.probe = Some(probe);
-        Some(hold.ok()?.holdable(crate::statics::HOLD_TOLERANCE))
+        self.place(model, &self.orientations(model, s), probe);
+        let hold = crate::statics::hold_within(model, probe, max_activation).ok()?;
+        Some(hold.holdable(crate::statics::HOLD_TOLERANCE))
     }
 
     fn check_target(&self, target: &Target) -> Result<(), ConfigError> {

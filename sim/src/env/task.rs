@@ -70,12 +70,13 @@ pub trait Task: std::fmt::Debug + Send + Sync {
     fn observe(&self, model: &Model, data: &Data, mode: ObservationMode, out: &mut Vec<f32>);
 
     /// Draw a target for a reset from the configured domain; with it, whether it can be held
-    /// when the draw already knows ([`Task::holdable`]).
+    /// when the draw already knows ([`Task::holdable`], with `probe`).
     fn draw_target(
-        &mut self,
+        &self,
         model: &Model,
         cfg: &EnvConfig,
         rng: &mut ChaCha8Rng,
+        probe: &mut Data,
     ) -> (Target, Option<bool>);
 
     /// Check a target given in reset options (`options.target`).
@@ -121,7 +122,15 @@ pub trait Task: std::fmt::Debug + Send + Sync {
     /// Whether the muscles of `model` can hold `target` at rest with every activation at most
     /// `max_activation` (the moment residual under [`crate::statics::HOLD_TOLERANCE`]); `None`
     /// where the target is not a posture (point2point) or the check fails.
-    fn holdable(&mut self, model: &Model, target: &Target, max_activation: f64) -> Option<bool>;
+    /// `probe` is a simulation of `model` to place the target posture in (scratch: its state is
+    /// overwritten).
+    fn holdable(
+        &self,
+        model: &Model,
+        target: &Target,
+        max_activation: f64,
+        probe: &mut Data,
+    ) -> Option<bool>;
 
     /// A boxed copy.
     fn box_clone(&self) -> Box<dyn Task>;
