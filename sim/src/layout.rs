@@ -5,13 +5,14 @@
 //! per server instead of one per environment, which keeps it in cache while a batch steps many
 //! environments.
 
-use std::sync::{Arc, Mutex, Weak};
+use std::sync::Arc;
 
 use nalgebra::Vector3;
 
 use crate::coords::Target;
 use crate::forward::StraightPoint;
 use crate::integrator::MusclePairs;
+use crate::model::derived::DerivedCache;
 use crate::model::{BodyId, PathElement};
 use crate::one_segment::OneSegmentMuscles;
 use crate::Model;
@@ -86,26 +87,29 @@ impl Layout {
     /// The layout of `model`, shared: every caller with the same model (the same `Arc`) gets
     /// the same layout while one is alive.
     pub fn shared(model: &Arc<Model>) -> Arc<Layout> {
-        /// A layout and its model, both weak, so that the cache keeps neither alive.
-        struct Entry {
-            model: Weak<Model>,
-            layout: Weak<Layout>,
-        }
-        static CACHE: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
-        let mut cache = CACHE.lock().unwrap_or_else(|p| p.into_inner());
-        // Entries of dropped models go first, so that a live model's address names it alone.
-        cache.retain(|e| e.model.strong_count() > 0 && e.layout.strong_count() > 0);
-        let found = cache
-            .iter()
-            .find(|e| e.model.as_ptr() == Arc::as_ptr(model));
-        if let Some(layout) = found.and_then(|e| e.layout.upgrade()) {
-            return layout;
-        }
-        let layout = Arc::new(Layout::new(model));
-        cache.push(Entry {
-            model: Arc::downgrade(model),
-            layout: Arc::downgrade(&layout),
-        });
-        layout
+        static CACHE: DerivedCache<(), Layout> = DerivedCache::new();
+        CACHE.get_or_make(model, (), || Layout::new(model))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn simulations_of_one_model_share_its_layout() {
+        let model = crate::model::builtin::load("lumbar-spine").expect("model");
+        let (a, b) = (
+            crate::Data::new_shared(&model),
+            crate::Data::new_shared(&model),
+        );
+        assert!(Arc::ptr_eq(&a.layout, &b.layout));
+        let other = Arc::new((*model).clone());
+        let c = crate::Data::new_shared(&other);
+        assert!(!Arc::ptr_eq(&a.layout, &c.layout));
+        // A layout of its own is the same layout.
+        let own = crate::Data::new(&model);
+        assert_eq!(own.layout.path_slot, a.layout.path_slot);
+        assert_eq!(own.layout.reach, a.layout.reach);
     }
 }

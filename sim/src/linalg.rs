@@ -13,10 +13,9 @@
 #[inline(always)]
 pub fn lu_factor(a: &mut [f64], n: usize, piv: &mut [usize]) -> bool {
     for k in 0..n {
-        let (p, best) = pivot(a, n, n, k);
-        if !(best.is_finite() && best > 0.0) {
+        let Some(p) = pivot(a, n, n, k) else {
             return false;
-        }
+        };
         piv[k] = p;
         if p != k {
             for j in 0..n {
@@ -69,6 +68,17 @@ pub fn lu_factor_padded(
         // SAFETY: the CPU supports AVX (checked just above).
         return unsafe { lu_factor_padded_avx(a, n, stride, piv, pivot_row) };
     }
+    lu_factor_padded_portable(a, n, stride, piv, pivot_row)
+}
+
+/// [`lu_factor_padded`]'s portable build: one pivot per pass, the row updates by slices.
+fn lu_factor_padded_portable(
+    a: &mut [f64],
+    n: usize,
+    stride: usize,
+    piv: &mut [usize],
+    pivot_row: &mut [f64],
+) -> bool {
     lu_factor_padded_with(a, n, stride, piv, pivot_row, |rows, k, j0, inv, tail| {
         for row in rows.chunks_exact_mut(stride) {
             let f = row[k] * inv;
@@ -105,28 +115,13 @@ unsafe fn lu_factor_padded_avx(
             && piv.len() >= n
             && pivot_row.len() >= 2 * stride
     );
-    let swap_rows = |a: &mut [f64], k: usize, p: usize| {
-        let (upper, lower) = a.split_at_mut(p * stride);
-        let (x, y) = (
-            &mut upper[k * stride..(k + 1) * stride],
-            &mut lower[..stride],
-        );
-        for (x4, y4) in x.chunks_exact_mut(4).zip(y.chunks_exact_mut(4)) {
-            let t: [f64; 4] = (&*x4).try_into().expect("four");
-            x4.copy_from_slice(y4);
-            y4.copy_from_slice(&t);
-        }
-    };
     let mut k = 0;
     while k < n {
-        let (p, best) = pivot(a, n, stride, k);
-        if !(best.is_finite() && best > 0.0) {
+        let Some(p) = pivot(a, n, stride, k) else {
             return false;
-        }
+        };
         piv[k] = p;
-        if p != k {
-            swap_rows(a, k, p);
-        }
+        swap_padded_rows(a, stride, k, p);
         if k + 1 == n {
             break;
         }
@@ -142,14 +137,11 @@ unsafe fn lu_factor_padded_avx(
                 row[k1] -= f * u;
             }
         }
-        let (p1, best1) = pivot(a, n, stride, k1);
-        if !(best1.is_finite() && best1 > 0.0) {
+        let Some(p1) = pivot(a, n, stride, k1) else {
             return false;
-        }
+        };
         piv[k1] = p1;
-        if p1 != k1 {
-            swap_rows(a, k1, p1);
-        }
+        swap_padded_rows(a, stride, k1, p1);
         // The two pivot rows right of column k + 1 (zero left of it, from the aligned group
         // that holds column k + 2), row k + 1 first finishing step k there.
         let j0 = (k + 2) & !3;
@@ -263,24 +255,11 @@ fn lu_factor_padded_with(
 ) -> bool {
     assert!(stride & 3 == 0 && stride >= n && a.len() >= n * stride && pivot_row.len() >= stride);
     for k in 0..n {
-        let (p, best) = pivot(a, n, stride, k);
-        if !(best.is_finite() && best > 0.0) {
+        let Some(p) = pivot(a, n, stride, k) else {
             return false;
-        }
+        };
         piv[k] = p;
-        if p != k {
-            let (upper, lower) = a.split_at_mut(p * stride);
-            let (x, y) = (
-                &mut upper[k * stride..(k + 1) * stride],
-                &mut lower[..stride],
-            );
-            // By groups of four (a whole register each), not element by element.
-            for (x4, y4) in x.chunks_exact_mut(4).zip(y.chunks_exact_mut(4)) {
-                let t: [f64; 4] = (&*x4).try_into().expect("four");
-                x4.copy_from_slice(y4);
-                y4.copy_from_slice(&t);
-            }
-        }
+        swap_padded_rows(a, stride, k, p);
         let inv = 1.0 / a[k * stride + k];
         let j0 = (k + 1) & !3;
         let tail = &mut pivot_row[j0..stride];
@@ -313,10 +292,10 @@ pub fn lu_solve_padded(lu: &[f64], n: usize, stride: usize, piv: &[usize], b: &m
 }
 
 /// Partial pivoting at step `k` of the LU of the `n x n` matrix `a` (row stride `stride`): the
-/// row at or below k with the largest magnitude in column k (the first of equals), and that
-/// magnitude.
+/// row at or below k with the largest magnitude in column k (the first of equals); `None` when
+/// that magnitude is zero or not finite (the matrix is singular or not finite).
 #[inline(always)]
-fn pivot(a: &[f64], n: usize, stride: usize, k: usize) -> (usize, f64) {
+fn pivot(a: &[f64], n: usize, stride: usize, k: usize) -> Option<usize> {
     let mut p = k;
     let mut best = a[k * stride + k].abs();
     let below = a[(k + 1) * stride..n * stride].chunks_exact(stride);
@@ -327,7 +306,26 @@ fn pivot(a: &[f64], n: usize, stride: usize, k: usize) -> (usize, f64) {
             p = i;
         }
     }
-    (p, best)
+    (best.is_finite() && best > 0.0).then_some(p)
+}
+
+/// Swap rows `k <= p` of the padded matrix `a` (row stride `stride`, a multiple of four), by
+/// groups of four (a whole register each), not element by element.
+#[inline(always)]
+fn swap_padded_rows(a: &mut [f64], stride: usize, k: usize, p: usize) {
+    if p == k {
+        return;
+    }
+    let (upper, lower) = a.split_at_mut(p * stride);
+    let (x, y) = (
+        &mut upper[k * stride..(k + 1) * stride],
+        &mut lower[..stride],
+    );
+    for (x4, y4) in x.chunks_exact_mut(4).zip(y.chunks_exact_mut(4)) {
+        let t: [f64; 4] = (&*x4).try_into().expect("four");
+        x4.copy_from_slice(y4);
+        y4.copy_from_slice(&t);
+    }
 }
 
 /// Solve `A x = b` in place with a factorization from [`lu_factor`].
@@ -485,8 +483,23 @@ mod tests {
             for r in 0..n {
                 ap[r * stride..r * stride + n].copy_from_slice(&a0[r * n..(r + 1) * n]);
             }
-            let (mut pp, mut row, mut bp) = (vec![0; n], vec![0.0; 2 * stride], b0.clone());
+            // The portable build (the same L and U, whatever the CPU), then the dispatched one
+            // (the AVX build where the CPU has it).
+            let (mut portable, mut pq) = (ap.clone(), vec![0; n]);
+            let mut row = vec![0.0; 2 * stride];
+            assert!(lu_factor_padded_portable(
+                &mut portable,
+                n,
+                stride,
+                &mut pq,
+                &mut row
+            ));
+            let (mut pp, mut bp) = (vec![0; n], b0.clone());
             assert!(lu_factor_padded(&mut ap, n, stride, &mut pp, &mut row));
+            assert_eq!(pq, pp, "n = {n}");
+            for (x, y) in portable.iter().zip(&ap) {
+                assert_eq!(x, y, "n = {n}: portable and dispatched builds");
+            }
             lu_solve_padded(&ap, n, stride, &pp, &mut bp);
             assert_eq!(piv, pp, "n = {n}");
             for r in 0..n {

@@ -5,6 +5,7 @@
 //! shipped models are embedded in the binary ([`builtin`]).
 
 pub mod builtin;
+pub(crate) mod derived;
 pub mod file;
 pub mod strength;
 

@@ -7,10 +7,11 @@
 //! group: each fascicle of group g is scaled by (the paper's total of g) / (the model file's total
 //! of g). The figures and their sources are in `docs/model.md` ("Muscle strength").
 
-use std::sync::{Arc, Mutex, Weak};
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use super::derived::DerivedCache;
 use super::Model;
 
 /// The maximum isometric force totals per group of the paper's model, N: Christophy et al.
@@ -90,33 +91,10 @@ pub fn shared_with_strength(
     if force_scale == 1.0 && group_factors(model, strength).iter().all(|f| *f == 1.0) {
         return model.clone();
     }
-    /// A scaled model and what it was made from; both weak, so the cache keeps nothing alive.
-    struct Entry {
-        base: Weak<Model>,
-        strength: Strength,
-        force_scale: u64,
-        scaled: Weak<Model>,
-    }
-    static CACHE: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
-    let mut cache = CACHE.lock().unwrap_or_else(|p| p.into_inner());
-    // Entries whose base is gone go first, so that a live base's address names it alone.
-    cache.retain(|e| e.base.strong_count() > 0 && e.scaled.strong_count() > 0);
-    let found = cache.iter().find(|e| {
-        e.base.as_ptr() == Arc::as_ptr(model)
-            && e.strength == strength
-            && e.force_scale == force_scale.to_bits()
-    });
-    if let Some(scaled) = found.and_then(|e| e.scaled.upgrade()) {
-        return scaled;
-    }
-    let scaled = Arc::new(with_strength(model, strength, force_scale));
-    cache.push(Entry {
-        base: Arc::downgrade(model),
-        strength,
-        force_scale: force_scale.to_bits(),
-        scaled: Arc::downgrade(&scaled),
-    });
-    scaled
+    static CACHE: DerivedCache<(Strength, u64), Model> = DerivedCache::new();
+    CACHE.get_or_make(model, (strength, force_scale.to_bits()), || {
+        with_strength(model, strength, force_scale)
+    })
 }
 
 #[cfg(test)]
