@@ -9,7 +9,8 @@ the ``email`` package (``GET /health``: 0.035 ms on a socket, 0.10-0.18 ms with 
 point2point JSON step: 0.065 ms against 0.28-0.32 ms; see bench/client_throughput.py). So this
 speaks the small subset of HTTP/1.1 the ArtiSynth-RL server needs directly on a socket:
 
-- the request line, headers and body go out in one ``sendall`` (``TCP_NODELAY`` is set);
+- the request line, headers and body go out in one ``sendall``, or one ``sendmsg`` of pieces a
+  caller framed once (:meth:`HttpClient.head`, :meth:`HttpClient.send_parts`); ``TCP_NODELAY`` is set;
 - the response is read into one buffer: status line, headers, then a ``Content-Length`` body
   (``Transfer-Encoding: chunked`` and close-delimited bodies are understood too);
 - the connection is kept alive; when the server has closed it while idle (the next request finds
@@ -88,7 +89,7 @@ class _Dropped(Exception):
 
 class _Pending(NamedTuple):
     method: str
-    request: bytes
+    parts: tuple[bytes, ...]
 
 
 class HttpClient:
@@ -124,6 +125,8 @@ class HttpClient:
         self._fixed_headers = fixed
         self._sock: socket.socket | None = None
         self._buf = bytearray()
+        self._chunk = bytearray(_RECV)  # what one read takes, before it joins the buffer
+        self._chunk_view = memoryview(self._chunk)
         self._used = False  # the open connection has carried a full exchange (so may be stale)
         self._pending: _Pending | None = None
 
@@ -165,6 +168,26 @@ class HttpClient:
 
     # -- requests -----------------------------------------------------------------------------
 
+    def head(
+        self,
+        method: str,
+        path: str,
+        length: int | None,
+        content_type: str = JSON,
+        accept: str = JSON,
+    ) -> bytes:
+        """The request line and headers of a request whose body has ``length`` bytes (``None``: no body).
+
+        With :meth:`send_parts`, a caller that sends requests of one shape again and again
+        frames them once.
+        """
+        head = f"{method} {self._prefix}{path} HTTP/1.1\r\n{self._fixed_headers}Accept: {accept}\r\n"
+        if length is not None:
+            head += f"Content-Type: {content_type}\r\nContent-Length: {length}\r\n\r\n"
+        else:
+            head += "Content-Length: 0\r\n\r\n" if method in ("POST", "PUT", "PATCH") else "\r\n"
+        return head.encode("latin-1")
+
     def send(
         self,
         method: str,
@@ -174,23 +197,31 @@ class HttpClient:
         accept: str = JSON,
     ) -> None:
         """Send a request without waiting for the answer; :meth:`receive` reads it."""
+        head = self.head(method, path, None if body is None else len(body), content_type, accept)
+        self.send_parts(method, (head + body,) if body is not None else (head,))
+
+    def send_parts(self, method: str, parts: tuple[bytes, ...]) -> None:
+        """Send a framed request, a :meth:`head` and the body's pieces, in one ``sendmsg`` (not joined).
+
+        The head's ``Content-Length`` must be the pieces' total length.
+        """
         if self._pending is not None:
             raise RuntimeError("a request is already in flight on this connection; call receive() first")
-        head = f"{method} {self._prefix}{path} HTTP/1.1\r\n{self._fixed_headers}Accept: {accept}\r\n"
-        if body is not None:
-            head += f"Content-Type: {content_type}\r\nContent-Length: {len(body)}\r\n\r\n"
-            request = head.encode("latin-1") + body
-        else:
-            head += "Content-Length: 0\r\n\r\n" if method in ("POST", "PUT", "PATCH") else "\r\n"
-            request = head.encode("latin-1")
-        pending = _Pending(method, request)
+        pending = _Pending(method, parts)
         self._transmit(pending, retry=True)
         self._pending = pending
 
     def _transmit(self, p: _Pending, retry: bool) -> None:
         sock = self._sock or self._connect()
         try:
-            sock.sendall(p.request)
+            if len(p.parts) == 1:
+                sock.sendall(p.parts[0])
+            elif self._https:  # an SSL socket has no sendmsg
+                sock.sendall(b"".join(p.parts))
+            else:
+                sent = sock.sendmsg(p.parts)
+                if sent < sum(len(x) for x in p.parts):
+                    sock.sendall(b"".join(p.parts)[sent:])
         except _DROPPED as e:
             stale = self._used
             self.close()
@@ -235,10 +266,10 @@ class HttpClient:
 
     def _fill(self, sock: socket.socket) -> bool:
         """Read what the socket has into the buffer; False at end of file."""
-        chunk = sock.recv(_RECV)
-        if not chunk:
+        got = sock.recv_into(self._chunk)
+        if not got:
             return False
-        self._buf += chunk
+        self._buf += self._chunk_view[:got]
         return True
 
     def _read_response(self, method: str) -> tuple[Response, bool]:
@@ -299,8 +330,12 @@ class HttpClient:
             while len(buf) < length:
                 if not self._fill(sock):
                     raise OSError("connection closed in the middle of a response body")
-            body = bytes(buf[:length])
-            del buf[:length]
+            if len(buf) == length:  # the usual case: nothing of a next answer behind it
+                body = bytes(buf)
+                buf.clear()
+            else:
+                body = bytes(buf[:length])
+                del buf[:length]
         else:  # delimited by the end of the connection
             while self._fill(sock):
                 pass

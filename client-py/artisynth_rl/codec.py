@@ -8,7 +8,9 @@ an HTTP client costs"); as raw little-endian arrays it costs a few microseconds:
 from __future__ import annotations
 
 import struct
+import sys
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +26,7 @@ __all__ = [
     "decode_batch",
     "encode_batch",
     "encode_step",
+    "step_prefix",
 ]
 
 #: Magic of a binary step request.
@@ -49,6 +52,8 @@ _RESP_PREFIX = struct.Struct("<4sI")
 _F4 = np.dtype("<f4")
 _F8 = np.dtype("<f8")
 _U8 = np.dtype("<u8")
+#: The wire's little-endian arrays are the machine's own (views and plain copies suffice).
+_NATIVE = sys.byteorder == "little"
 
 
 @dataclass
@@ -85,18 +90,23 @@ class BatchResult:
         return self.infos[:, self.info_fields.index(name)]
 
 
+def step_prefix(ids: NDArray[np.uint64], action_size: int, autoreset: bool) -> bytes:
+    """The part of a binary ``POST /batch/step`` body before the actions: header and ids.
+
+    A caller that steps the same environments again and again keeps this and sends the actions
+    after it (:func:`encode_step` is the two put together).
+    """
+    if ids.ndim != 1:
+        raise ValueError(f"ids {ids.shape} must be (n,)")
+    header = _REQ_HEADER.pack(REQUEST_MAGIC, ids.shape[0], int(action_size), 1 if autoreset else 0)
+    return header + np.ascontiguousarray(ids, dtype=_U8).tobytes()
+
+
 def encode_step(ids: NDArray[np.uint64], actions: NDArray[np.float32], autoreset: bool) -> bytes:
     """A binary ``POST /batch/step`` body: ids ``(n,)`` and actions ``(n, d)``, row-major."""
     if actions.ndim != 2 or ids.ndim != 1 or actions.shape[0] != ids.shape[0]:
         raise ValueError(f"ids {ids.shape} and actions {actions.shape} must be (n,) and (n, d)")
-    n, d = actions.shape
-    return b"".join(
-        (
-            _REQ_HEADER.pack(REQUEST_MAGIC, n, d, 1 if autoreset else 0),
-            np.ascontiguousarray(ids, dtype=_U8).tobytes(),
-            np.ascontiguousarray(actions, dtype=_F4).tobytes(),
-        )
-    )
+    return step_prefix(ids, actions.shape[1], autoreset) + np.ascontiguousarray(actions, dtype=_F4).tobytes()
 
 
 # Kept as an alias: the request format has only the step form.
@@ -147,20 +157,22 @@ def decode_batch(buf: bytes, copy: bool = True) -> BatchResult:
     if total != len(buf):
         raise ProtocolError(f"batch response is {len(buf)} bytes, expected {total} (n={n}, k={k}, f={f}, m={m})")
 
-    def arr(dtype: np.dtype[np.generic], start: int, count: int) -> NDArray[np.generic]:
+    def arr(dtype: np.dtype[np.generic], start: int, count: int) -> NDArray[Any]:
         a = np.frombuffer(buf, dtype=dtype, count=count, offset=start)
+        if not _NATIVE:
+            return a.astype(dtype.newbyteorder("="))
         return a.copy() if copy else a
 
-    flags = np.frombuffer(buf, dtype=np.uint8, count=2 * n, offset=rew_end)
+    flags = np.frombuffer(buf, dtype=np.uint8, count=2 * n, offset=rew_end) != 0
     return BatchResult(
-        observations=arr(_F4, off, n * k).reshape(n, k).astype(np.float32, copy=False),
-        rewards=arr(_F8, obs_end, n).astype(np.float64, copy=False),
-        terminated=flags[:n] != 0,
-        truncated=flags[n:] != 0,
-        infos=arr(_F8, infos_off, n * f).reshape(n, f).astype(np.float64, copy=False),
+        observations=arr(_F4, off, n * k).reshape(n, k),
+        rewards=arr(_F8, obs_end, n),
+        terminated=flags[:n],
+        truncated=flags[n:],
+        infos=arr(_F8, infos_off, n * f).reshape(n, f),
         info_fields=fields,
         final=final,
-        final_observations=arr(_F4, infos_end, m * k).reshape(m, k).astype(np.float32, copy=False),
-        final_infos=arr(_F8, fobs_end, m * f).reshape(m, f).astype(np.float64, copy=False),
+        final_observations=arr(_F4, infos_end, m * k).reshape(m, k),
+        final_infos=arr(_F8, fobs_end, m * f).reshape(m, f),
         header=header,
     )

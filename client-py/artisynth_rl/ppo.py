@@ -468,9 +468,9 @@ def train_ppo(args: Args) -> Path:
             anchor: nn.Module | None = None
             if args.bc_coef:
                 # The starting actor, frozen (on a resume: the checkpoint's init file again).
-                start = Agent(obs_dim, act_dim, args.actor_hidden, args.critic_hidden, args.log_std_init)
-                init_actor(start, args.init_policy, meta, clip_obs=args.clip_obs)
-                anchor = start.actor_mean.requires_grad_(False)
+                initial = Agent(obs_dim, act_dim, args.actor_hidden, args.critic_hidden, args.log_std_init)
+                init_actor(initial, args.init_policy, meta, clip_obs=args.clip_obs)
+                anchor = initial.actor_mean.requires_grad_(False)
             if resume is not None:
                 ts = resume["train_state"]
                 agent.load_state_dict(resume["state_dict"])

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from ._http import BATCH, HttpClient, json_dumps
 from .base import default_url
-from .codec import BatchResult, decode_batch, encode_step
+from .codec import BatchResult, decode_batch, step_prefix
 from .errors import ArtiSynthError, NotFoundError, ProtocolError, ServerUnavailableError
 from .spaces import box_from_spec, symmetric_box, to_excitation
 
@@ -43,6 +43,7 @@ Act = NDArray[Any]
 #: What a Gymnasium vector step returns.
 StepReturn = tuple[Obs, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]
 
+_F4 = np.dtype("<f4")
 _BOOL_FIELDS = frozenset({"success", "diverged", "terminated", "truncated"})
 _INT_FIELDS = frozenset({"step", "clipped"})
 
@@ -62,12 +63,14 @@ class StepBatch:
 
     Attributes:
         observations: ``(N, k)``; for an environment that autoreset, its new episode's first one.
+            Read-only (it may be a view of the response); copy it to change it.
         rewards: ``(N,)`` after :meth:`ArtiSynthVectorEnv.shape_rewards`.
         terminated: ``(N,)``.
         truncated: ``(N,)``.
         infos: Info columns ``name -> (N,)`` as the server reports them for each row.
         step_infos: Info columns of the transition just taken (the ended episode's last info for
-            environments that autoreset); the rewards come from these.
+            environments that autoreset); the rewards come from these. When no episode ended,
+            the same arrays as ``infos``.
         final: Indices of the environments whose episode ended and that autoreset.
         final_observations: ``(len(final), k)`` last observations of those episodes.
     """
@@ -90,6 +93,8 @@ class _Shard:
     start: int
     stop: int
     ids: NDArray[np.uint64]
+    #: The step request's HTTP head, batch header and ids (the same every step), once framed.
+    step_head: bytes = b""
 
 
 class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
@@ -319,14 +324,22 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         sent: list[_Shard] = []
         try:
             for shard in self._shards:
-                body = encode_step(shard.ids, a[shard.start : shard.stop], autoreset=True)
-                shard.client.send("POST", "/batch/step", body, content_type=BATCH, accept=BATCH)
+                if not shard.step_head:
+                    shard.step_head = self._frame_step(shard)
+                rows = np.ascontiguousarray(a[shard.start : shard.stop], dtype=_F4).tobytes()
+                shard.client.send_parts("POST", (shard.step_head, rows))
                 sent.append(shard)
         except BaseException:
             for shard in sent:  # their answers would be out of step with the next request
                 shard.client.close()
             raise
         self._waiting = True
+
+    def _frame_step(self, shard: _Shard) -> bytes:
+        """The HTTP head, batch header and ids of ``shard``'s step requests (docs/batch-encoding.md)."""
+        prefix = step_prefix(shard.ids, self._act_shape[1], autoreset=True)
+        length = len(prefix) + 4 * len(shard.ids) * self._act_shape[1]
+        return shard.client.head("POST", "/batch/step", length, content_type=BATCH, accept=BATCH) + prefix
 
     def step_wait_batch(self) -> StepBatch:
         """Read the answers to :meth:`step_async` as arrays."""
@@ -342,7 +355,7 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
                     raise shard.client.error("POST", "/batch/step", resp)
                 if not resp.content_type.startswith(BATCH):
                     raise ProtocolError(f"POST /batch/step answered {resp.content_type!r}, expected {BATCH!r}")
-                results.append((shard, decode_batch(resp.body)))
+                results.append((shard, decode_batch(resp.body, copy=False)))
             except ArtiSynthError as e:
                 error = error or e
         if error is not None:
@@ -424,22 +437,26 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
 
 def _concat(results: list[tuple[_Shard, BatchResult]], n: int, k: int) -> StepBatch:
     """Put the per-server results together in vector order, as typed info columns."""
-    if len(results) == 1:
+    if len(results) == 1:  # the decoded arrays are views of the response: copy what is handed on
         r = results[0][1]
         fields = r.info_fields
-        infos_arr = r.infos
-        step_arr = infos_arr.copy()
+        infos_arr = r.infos.copy()
+        infos = {f: _typed(f, infos_arr[:, j]) for j, f in enumerate(fields)}
         if r.final.size:
+            step_arr = infos_arr.copy()
             step_arr[r.final] = r.final_infos
+            step_infos = {f: _typed(f, step_arr[:, j]) for j, f in enumerate(fields)}
+        else:  # no episode ended: the transitions' infos are the rows' infos
+            step_infos = dict(infos)
         return StepBatch(
             observations=r.observations,
-            rewards=r.rewards,
+            rewards=r.rewards.copy(),
             terminated=r.terminated,
             truncated=r.truncated,
-            infos={f: _typed(f, infos_arr[:, j]) for j, f in enumerate(fields)},
-            step_infos={f: _typed(f, step_arr[:, j]) for j, f in enumerate(fields)},
+            infos=infos,
+            step_infos=step_infos,
             final=r.final,
-            final_observations=r.final_observations,
+            final_observations=r.final_observations.copy(),
         )
     fields = results[0][1].info_fields
     for _, r in results[1:]:

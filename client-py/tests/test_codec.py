@@ -8,7 +8,7 @@ import struct
 import numpy as np
 import pytest
 
-from artisynth_rl.codec import INFO_FIELDS, decode_batch, encode_step
+from artisynth_rl.codec import INFO_FIELDS, decode_batch, encode_step, step_prefix
 from artisynth_rl.errors import ProtocolError
 
 
@@ -46,6 +46,23 @@ def test_request_layout() -> None:
     assert struct.unpack_from("<QQ", body, 16) == (3, 2**40 + 1)
     assert np.array_equal(np.frombuffer(body, "<f4", offset=32).reshape(2, 3), actions)
     assert struct.unpack_from("<I", encode_step(ids, actions, autoreset=False), 12) == (0,)
+
+
+def test_step_prefix_is_the_body_before_the_actions() -> None:
+    ids = np.array([7, 1, 2**33], dtype=np.uint64)
+    actions = np.arange(12, dtype=np.float32).reshape(3, 4)
+    prefix = step_prefix(ids, 4, autoreset=True)
+    assert prefix + actions.tobytes() == encode_step(ids, actions, autoreset=True)
+    assert step_prefix(ids, 4, autoreset=False) + actions.tobytes() == encode_step(ids, actions, autoreset=False)
+
+
+def test_views_without_copy() -> None:
+    obs = np.ones((2, 3), np.float32)
+    body = make_response(obs, np.zeros(2), np.zeros(2, bool), np.ones(2, bool), np.zeros((2, len(INFO_FIELDS))), [],
+                         np.zeros((0, 3), np.float32), np.zeros((0, len(INFO_FIELDS))))  # fmt: skip
+    r = decode_batch(body, copy=False)
+    assert not r.observations.flags.writeable and not r.infos.flags.writeable
+    assert np.array_equal(r.observations, obs) and r.truncated.tolist() == [True, True]
 
 
 def test_request_shape_mismatch() -> None:

@@ -150,3 +150,35 @@ def test_garbage_is_a_protocol_error() -> None:
             HttpClient(f"http://127.0.0.1:{s.port}").call("GET", "/x")
     finally:
         s.close()
+
+
+def test_send_parts_sends_the_pieces_as_one_request() -> None:
+    """A framed head and body pieces arrive as one request, as ``send`` would have sent it."""
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(1)
+    got: list[bytes] = []
+
+    def serve() -> None:
+        conn, _ = listener.accept()
+        with conn:
+            data = b""
+            while b"\r\n\r\n" not in data or len(data) < data.index(b"\r\n\r\n") + 4 + 70_000:
+                data += conn.recv(65536)
+            got.append(data)
+            conn.sendall(b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: 2\r\n\r\n{}")
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    client = HttpClient(f"http://127.0.0.1:{listener.getsockname()[1]}")
+    pieces = (b"a" * 30_000, bytes(range(256)) * 156 + b"z" * 64)
+    head = client.head("POST", "/batch/step", sum(len(p) for p in pieces), content_type="x/y", accept="x/y")
+    client.send_parts("POST", (head, *pieces))
+    resp = client.receive()
+    thread.join(5)
+    listener.close()
+    client.close()
+    assert resp.status == 200 and resp.body == b"{}"
+    request = got[0]
+    assert request.startswith(b"POST /batch/step HTTP/1.1\r\n") and b"Content-Length: 70000\r\n" in request
+    assert request.endswith(b"".join(pieces))

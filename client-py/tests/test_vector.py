@@ -180,6 +180,20 @@ def test_step_infos_have_the_single_env_keys(server_url: str) -> None:
     venv.close()
 
 
+def test_step_returns_arrays_of_its_own(server_url: str) -> None:
+    """``step`` hands out writable arrays; a batch's observations are read-only views."""
+    venv = Point2PointVectorEnv(2, server_url)
+    venv.reset(seed=0)
+    obs, rew, _, _, info = venv.step(np.full((2, 6), 0.5, np.float32))
+    assert obs.flags.writeable and rew.flags.writeable and info["distance"].flags.writeable
+    venv.step_async(np.full((2, 6), 0.5, np.float32))
+    b = venv.step_wait_batch()
+    assert not b.observations.flags.writeable and b.rewards.flags.writeable
+    if not b.final.size:
+        assert b.step_infos["distance"] is b.infos["distance"]
+    venv.close()
+
+
 def test_wrong_action_shape(server_url: str) -> None:
     venv = Point2PointVectorEnv(2, server_url)
     venv.reset(seed=0)
