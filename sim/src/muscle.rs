@@ -10,7 +10,8 @@
 //!
 //! The Beziers are built once and turned into tables of cubic Hermite pieces (exact values and
 //! slopes at the knots, knots aligned with the Bezier segments), so that a curve costs a few
-//! comparisons and one cubic in the step; each table has as many pieces as keep it within 1e-9 of its Bezier.
+//! comparisons and one cubic in the step; each table has as many pieces as keep it within 1e-7 of its
+//! Bezier (`docs/muscle-model.md`, "Evaluation in the step").
 //!
 //! Velocities are normalized by vmax = `max_contraction_velocity` optimal lengths per second
 //! (negative = shortening). By default the tendon is rigid in the step: fiber length follows
@@ -70,7 +71,7 @@ pub const TENDON_FORCE_AT_TOE_END: f64 = 2.0 / 3.0;
 pub const TENDON_CURVINESS: f64 = 0.5;
 
 /// How far the Hermite tables may stray from the Beziers (normalized force).
-const TABLE_TOLERANCE: f64 = 1e-9;
+const TABLE_TOLERANCE: f64 = 1e-7;
 
 /// One quintic Bezier segment in the plane: control points `x[i], y[i]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -1320,7 +1321,10 @@ mod tests {
                 "{name}: {} pieces; table vs Bezier: value {dv:.2e}, slope {ds:.2e}",
                 curve.table(TABLE_TOLERANCE).len()
             );
-            assert!(dv < 1e-8, "{name}: table value off the Bezier by {dv}");
+            assert!(
+                dv < 1.5 * TABLE_TOLERANCE,
+                "{name}: table value off the Bezier by {dv}"
+            );
             assert!(ds < 1e-3, "{name}: table slope off the Bezier by {ds}");
         }
     }
