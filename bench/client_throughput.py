@@ -24,9 +24,12 @@ Without ``--url`` it starts the server with ``launch_server()`` (``$ARTISYNTH_SE
 - physics only: ``sim-tool bench-step`` (release build), this project's step alone on one core,
   for reference (the ceiling the server's batch rate approaches per core).
 - MuJoCo: MyoTorso (210 muscles, ``models/tools/myotorso.py`` ``load_model()``) in this
-  process, 5 x 2 ms physics steps per 10 ms control step, as ``bench/physics_vs_mujoco.py`` does.
+  process, 5 x 2 ms physics steps per 10 ms control step, as ``bench/physics_vs_mujoco.py`` does;
+  on one core (an ``mj_step`` loop) and on every core the process may use (``mujoco.rollout``,
+  one thread and one trajectory per core, ``physics_vs_mujoco.mujoco_rollout_us_per_control_step``),
+  the second being the peer with the same cores as the server and its client.
 
-The goals: the 64-env vector env at least 20 x MuJoCo and 90 % of the server's in-process rate
+The goals: the 64-env vector env at least 20 x MuJoCo on the same cores and 90 % of the server's in-process rate
 (docs/benchmarks.md); a single JSON step round trip under 0.3 ms.
 """
 
@@ -50,6 +53,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "client-py"))  # works without the editable install too
 sys.path.insert(0, str(REPO / "models" / "tools"))
+sys.path.insert(0, str(REPO / "bench"))
 
 from artisynth_rl import ArtiSynthBase, ArtiSynthVectorEnv, launch_server  # noqa: E402
 from artisynth_rl._http import HttpClient  # noqa: E402
@@ -214,6 +218,24 @@ def bench_mujoco(seconds: float) -> Row | None:
     )
 
 
+def bench_mujoco_all_cores(seconds: float) -> Row | None:
+    """MuJoCo's threaded rollout on every core this process may use (the server's cores)."""
+    try:
+        import mujoco
+        from physics_vs_mujoco import cores, mujoco_rollout_us_per_control_step
+    except ImportError as e:  # pragma: no cover - the venv has them
+        print(f"MuJoCo rollout row skipped: {e}", file=sys.stderr)
+        return None
+    n = cores()
+    us = mujoco_rollout_us_per_control_step(max(200, int(seconds * 1000)), n)
+    return Row(
+        f"MuJoCo {mujoco.__version__} MyoTorso, mujoco.rollout with {n} threads",
+        1e6 / us,
+        us,
+        f"{n} cores, the same as the server's",
+    )
+
+
 def bench_sim_tool(tool: Path | None, seconds: float) -> Row | None:
     """This project's physics alone, one core: ``sim-tool bench-step`` (a reference, not a goal)."""
     import json
@@ -258,6 +280,7 @@ def run(url: str, args: argparse.Namespace) -> str:
                 jobs[f"vec{n}c{c}"] = lambda n=n, c=c: bench_vector(url, args.model, n, sec, metrics, c, args.config)
     jobs["physics"] = lambda: (bench_sim_tool(args.sim_tool, sec), None)
     jobs["mujoco"] = lambda: (bench_mujoco(sec), None)
+    jobs["mujoco_all"] = lambda: (bench_mujoco_all_cores(sec), None)
     results: dict[str, list[tuple[Row, float | None]]] = {k: [] for k in jobs}
     for _ in range(args.repeats):
         for key, job in jobs.items():
@@ -286,13 +309,19 @@ def run(url: str, args: argparse.Namespace) -> str:
     mj = best["mujoco"][0] if "mujoco" in best else None
     if mj is not None:
         rows.append(mj)
+    mj_all = best["mujoco_all"][0] if "mujoco_all" in best else None
+    if mj_all is not None:
+        rows.append(mj_all)
     single_p2p, single_spine = best["p2p"][0], best["spine"][0]
 
     summary = []
     if mj is not None:
         ratio = vec[ref_n] / mj.steps_per_s
+        summary.append(f"vector env N = {ref_n} / MuJoCo in-process on one core: {ratio:.1f} x")
+    if mj_all is not None:
+        ratio = vec[ref_n] / mj_all.steps_per_s
         summary.append(
-            f"vector env N = {ref_n} / MuJoCo in-process: {ratio:.1f} x (goal >= 20 x): "
+            f"vector env N = {ref_n} / MuJoCo on the same cores (rollout): {ratio:.1f} x (goal >= 20 x): "
             + ("met" if ratio >= 20 else "NOT met")
         )
     if srv is not None:
