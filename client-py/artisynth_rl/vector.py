@@ -93,7 +93,7 @@ class _Shard:
     start: int
     stop: int
     ids: NDArray[np.uint64]
-    #: The step request's HTTP head, batch header and ids (the same every step), once framed.
+    #: The step request's HTTP head, batch header and ids (the same every step), framed once.
     step_head: bytes = b""
 
 
@@ -209,6 +209,8 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         self._obs_dim = int(np.prod(self.single_observation_space.shape))
         self._act_shape = (n, *self.single_action_space.shape)
         self._last_obs: Obs = np.zeros((n, self._obs_dim), dtype=np.float32)
+        for shard in self._shards:
+            shard.step_head = self._frame_step(shard)
 
     # -- properties ---------------------------------------------------------------------------
 
@@ -324,8 +326,6 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         sent: list[_Shard] = []
         try:
             for shard in self._shards:
-                if not shard.step_head:
-                    shard.step_head = self._frame_step(shard)
                 rows = np.ascontiguousarray(a[shard.start : shard.stop], dtype=_F4).tobytes()
                 shard.client.send_parts("POST", (shard.step_head, rows))
                 sent.append(shard)

@@ -189,8 +189,8 @@ def test_step_returns_arrays_of_its_own(server_url: str) -> None:
     venv.step_async(np.full((2, 6), 0.5, np.float32))
     b = venv.step_wait_batch()
     assert not b.observations.flags.writeable and b.rewards.flags.writeable
-    if not b.final.size:
-        assert b.step_infos["distance"] is b.infos["distance"]
+    assert b.final.size == 0  # two steps into 30-step episodes
+    assert b.step_infos["distance"] is b.infos["distance"]
     venv.close()
 
 
