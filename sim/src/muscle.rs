@@ -9,9 +9,9 @@
 //! the parameters and how the curves are checked against OpenSim.
 //!
 //! The Beziers are built once and turned into tables of cubic Hermite pieces (exact values and
-//! slopes at the knots, knots aligned with the Bezier segments), so that a curve costs a few
-//! comparisons and one cubic in the step; each table has as many pieces as keep it within 1e-7 of its
-//! Bezier (`docs/muscle-model.md`, "Evaluation in the step").
+//! slopes at the knots, equal pieces across the whole domain), so that a curve costs one
+//! multiply, a truncation and one cubic in the step; each table has as many pieces as keep it
+//! within 1e-7 of its Bezier (`docs/muscle-model.md`, "Evaluation in the step").
 //!
 //! Velocities are normalized by vmax = `max_contraction_velocity` optimal lengths per second
 //! (negative = shortening). By default the tendon is rigid in the step: fiber length follows
@@ -306,120 +306,99 @@ impl BezierCurve {
         self.segments[s].eval(x)
     }
 
-    /// The table of cubic Hermite pieces of this curve: each Bezier segment is cut into
-    /// equal pieces, as many (a power of two, 16 to 4096) as keep the table within `tolerance`
-    /// of the Bezier at the pieces' quarter points.
+    /// The table of cubic Hermite pieces of this curve: equal pieces across its domain, as few
+    /// as keep the table within `tolerance` of the Bezier at seven points inside every piece
+    /// (the piece counts tried grow by about a fifth each time).
+    ///
+    /// One uniform grid across the Bezier segments, not one per segment: a lookup then needs no
+    /// search for its segment. The pieces that straddle a joint are as accurate as the others,
+    /// since the curves are C1 there and their curvature changes little. The grid has a knot
+    /// at the curve's first landmark of value 1 (the active curve's peak at the optimal length,
+    /// the force-velocity curve's isometric point), where the table is then exact, and one at
+    /// the domain's upper end, so that the table meets the straight line beyond it with the
+    /// exact value and slope. Where the landmark is that end (passive, tendon), the lower end
+    /// is a knot as well; otherwise the grid starts at or below it.
     pub fn table(&self, tolerance: f64) -> HermiteTable {
-        assert!(self.segments.len() <= MAX_SEGMENTS, "too many segments");
-        let mut segments = [TableSegment {
-            end: f64::INFINITY,
-            inv_h: 0.0,
-            base: 0.0,
-            last: 0,
-            first_f: 0.0,
-            last_f: 0.0,
-        }; MAX_SEGMENTS];
-        let mut coef = Vec::new();
-        for (i, s) in self.segments.iter().enumerate() {
-            let (a, b) = (s.x[0], s.x[5]);
-            let mut pieces = 16;
-            let local = loop {
-                let local = hermite_pieces(s, pieces);
-                let h = (b - a) / pieces as f64;
-                let worst = (0..pieces)
-                    .flat_map(|k| [0.25, 0.5, 0.75].map(|t| (k, t)))
-                    .map(|(k, t)| {
-                        let c = &local[k];
-                        let y = c[0] + t * (c[1] + t * (c[2] + t * c[3]));
-                        (y - s.eval(a + (k as f64 + t) * h).0).abs()
-                    })
-                    .fold(0.0, f64::max);
-                if worst <= tolerance || pieces >= 4096 {
-                    break local;
-                }
-                pieces *= 2;
-            };
-            let inv_h = pieces as f64 / (b - a);
-            let first = coef.len();
-            segments[i] = TableSegment {
-                end: if i + 1 == self.segments.len() {
-                    f64::INFINITY
-                } else {
-                    b
-                },
-                inv_h,
-                base: first as f64 - a * inv_h,
-                last: i32::try_from(first + pieces - 1).expect("table size"),
-                first_f: first as f64,
-                last_f: (first + pieces - 1) as f64,
-            };
-            coef.extend_from_slice(&local);
-        }
         let (lo, hi) = self.domain();
-        HermiteTable {
-            lo,
-            hi,
-            low: self.eval(lo),
-            high: self.eval(hi),
-            segments,
-            used: self.segments.len(),
-            coef,
+        let anchor = self
+            .segments
+            .iter()
+            .map(|s| (s.x[5], s.y[5]))
+            .find(|&(_, y)| y == 1.0)
+            .map_or(hi, |(x, _)| x);
+        let mut count = 8usize;
+        loop {
+            // `left` pieces of width h below the anchor, `right` above it, up to hi.
+            let (h, left, right) = if anchor < hi {
+                let h = (hi - anchor) / count as f64;
+                (h, ((anchor - lo) / h - 1e-9).ceil() as usize, count)
+            } else {
+                ((hi - lo) / count as f64, count, 0)
+            };
+            let pieces = left + right;
+            let knot_x = |k: usize| match k {
+                k if k == left => anchor,
+                k if k == pieces && right > 0 => hi,
+                0 if right == 0 => lo,
+                k => anchor + (k as f64 - left as f64) * h,
+            };
+            let coef = self.hermite_pieces(pieces, knot_x, h);
+            let worst = (0..pieces)
+                .flat_map(|k| (1..8).map(move |j| (k, j as f64 / 8.0)))
+                .map(|(k, t)| (k, t, anchor + (k as f64 - left as f64 + t) * h))
+                .filter(|&(_, _, x)| x > lo && x < hi)
+                .map(|(k, t, x)| {
+                    let c = &coef[k];
+                    let y = c[0] + t * (c[1] + t * (c[2] + t * c[3]));
+                    (y - self.eval(x).0).abs()
+                })
+                .fold(0.0, f64::max);
+            if worst <= tolerance || pieces >= 65_536 {
+                return HermiteTable {
+                    lo,
+                    hi,
+                    low: self.eval(lo),
+                    high: self.eval(hi),
+                    anchor,
+                    anchor_piece: left as f64,
+                    inv_h: 1.0 / h,
+                    last: i32::try_from(pieces - 1).expect("table size"),
+                    last_f: (pieces - 1) as f64,
+                    coef,
+                };
+            }
+            count += count.div_ceil(5);
         }
+    }
+
+    /// Cubic Hermite pieces between the knots `knot_x(0..=pieces)`, `h` apart: exact values and
+    /// slopes at the knots, `[c0, c1, c2, c3]` in the piece's own t in [0, 1].
+    fn hermite_pieces(
+        &self,
+        pieces: usize,
+        knot_x: impl Fn(usize) -> f64,
+        h: f64,
+    ) -> Vec<[f64; 4]> {
+        let knot = |k: usize| self.eval(knot_x(k));
+        let mut out = Vec::with_capacity(pieces);
+        let mut left = knot(0);
+        for k in 0..pieces {
+            let right = knot(k + 1);
+            let (y0, m0, y1, m1) = (left.0, left.1 * h, right.0, right.1 * h);
+            out.push([
+                y0,
+                m0,
+                3.0 * (y1 - y0) - 2.0 * m0 - m1,
+                2.0 * (y0 - y1) + m0 + m1,
+            ]);
+            left = right;
+        }
+        out
     }
 }
 
-/// Cubic Hermite pieces of one segment on `pieces` equal intervals of x: exact values and
-/// slopes at the knots, `[c0, c1, c2, c3]` in the piece's own t in [0, 1].
-fn hermite_pieces(s: &Quintic, pieces: usize) -> Vec<[f64; 4]> {
-    let (a, b) = (s.x[0], s.x[5]);
-    let h = (b - a) / pieces as f64;
-    let knot = |k: usize| {
-        if k == pieces {
-            (s.y[5], (s.y[5] - s.y[4]) / (s.x[5] - s.x[4]))
-        } else if k == 0 {
-            (s.y[0], (s.y[1] - s.y[0]) / (s.x[1] - s.x[0]))
-        } else {
-            s.eval(a + k as f64 * h)
-        }
-    };
-    let mut out = Vec::with_capacity(pieces);
-    let mut left = knot(0);
-    for k in 0..pieces {
-        let right = knot(k + 1);
-        let (y0, m0, y1, m1) = (left.0, left.1 * h, right.0, right.1 * h);
-        out.push([
-            y0,
-            m0,
-            3.0 * (y1 - y0) - 2.0 * m0 - m1,
-            2.0 * (y0 - y1) + m0 + m1,
-        ]);
-        left = right;
-    }
-    out
-}
-
-/// Most Bezier segments of one curve (the active force-length curve has 5).
-const MAX_SEGMENTS: usize = 5;
-
-/// Where one Bezier segment's pieces sit in a [`HermiteTable`].
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct TableSegment {
-    /// The segment's last abscissa (infinite for the last segment and unused slots).
-    end: f64,
-    /// Pieces per unit of x.
-    inv_h: f64,
-    /// `x inv_h + base` is the global piece index plus the position in the piece.
-    base: f64,
-    /// Index of the segment's last piece in `coef`.
-    last: i32,
-    /// Index of the first piece, as a float.
-    first_f: f64,
-    /// `last` as a float.
-    last_f: f64,
-}
-
-/// A curve as cubic Hermite pieces on knots uniform within each Bezier segment, straight lines
-/// outside the domain: what the step evaluates.
+/// A curve as cubic Hermite pieces on uniform knots across its domain, straight lines outside
+/// it: what the step evaluates.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HermiteTable {
     lo: f64,
@@ -428,9 +407,14 @@ pub struct HermiteTable {
     low: (f64, f64),
     /// Value and slope at `hi`.
     high: (f64, f64),
-    segments: [TableSegment; MAX_SEGMENTS],
-    /// Segments in use (the rest have an infinite end and are never chosen).
-    used: usize,
+    /// The knot where the table is exact (see [`BezierCurve::table`]) and its index.
+    anchor: f64,
+    anchor_piece: f64,
+    /// Pieces per unit of x.
+    inv_h: f64,
+    /// Index of the last piece (`coef.len() - 1`), and the same as a float.
+    last: i32,
+    last_f: f64,
     /// `[c0, c1, c2, c3]` of `c0 + c1 t + c2 t^2 + c3 t^3`, t in [0, 1] across a piece.
     coef: Vec<[f64; 4]>,
 }
@@ -455,28 +439,23 @@ impl HermiteTable {
         if x >= self.hi {
             return (self.high.0 + self.high.1 * (x - self.hi), self.high.1);
         }
-        // Which segment: how many segment ends lie below x (branch free).
-        let s = self.segments[..MAX_SEGMENTS - 1]
-            .iter()
-            .map(|g| usize::from(x > g.end))
-            .sum::<usize>();
-        let g = &self.segments[s.min(MAX_SEGMENTS - 1)];
-        // The piece, kept within the segment against rounding, and the position in it.
-        let r = (x * g.inv_h + g.base).max(g.first_f);
-        let k = (r as i32).min(g.last) as usize;
+        // The piece (kept within the table against rounding; NaN goes to the first) and the
+        // position in it.
+        let r = ((x - self.anchor) * self.inv_h + self.anchor_piece).max(0.0);
+        let k = (r as i32).min(self.last) as usize;
         let t = r - k as f64;
         let c = &self.coef[k];
         (
             c[0] + t * (c[1] + t * (c[2] + t * c[3])),
-            (c[1] + t * (2.0 * c[2] + 3.0 * t * c[3])) * g.inv_h,
+            (c[1] + t * (2.0 * c[2] + 3.0 * t * c[3])) * self.inv_h,
         )
     }
 }
 
 impl HermiteTable {
-    /// [`HermiteTable::eval`] at four abscissae in AVX registers, bit for bit: the segment
-    /// chosen by comparisons and blends, the piece by truncation, the four pieces' coefficients
-    /// loaded and transposed, the cubic and its slope by the same separate multiplies and adds.
+    /// [`HermiteTable::eval`] at four abscissae in AVX registers, bit for bit: the piece by
+    /// truncation, the four pieces' coefficients loaded and transposed, the cubic and its slope
+    /// by the same separate multiplies and adds.
     ///
     /// # Safety
     ///
@@ -498,29 +477,23 @@ impl HermiteTable {
             }
             return (v, d);
         }
-        let g0 = &self.segments[0];
-        let (mut inv_h, mut base, mut first, mut last) = (
-            _mm256_set1_pd(g0.inv_h),
-            _mm256_set1_pd(g0.base),
-            _mm256_set1_pd(g0.first_f),
-            _mm256_set1_pd(g0.last_f),
-        );
-        // Segment i where x lies above the end of segment i - 1 (the ends ascend).
-        for i in 1..self.used {
-            let above = _mm256_cmp_pd::<_CMP_GT_OQ>(xv, _mm256_set1_pd(self.segments[i - 1].end));
-            let g = &self.segments[i];
-            inv_h = _mm256_blendv_pd(inv_h, _mm256_set1_pd(g.inv_h), above);
-            base = _mm256_blendv_pd(base, _mm256_set1_pd(g.base), above);
-            first = _mm256_blendv_pd(first, _mm256_set1_pd(g.first_f), above);
-            last = _mm256_blendv_pd(last, _mm256_set1_pd(g.last_f), above);
-        }
+        let inv_h = _mm256_set1_pd(self.inv_h);
         // `max` returns its second operand when the first is NaN, as f64::max does.
-        let r = _mm256_max_pd(_mm256_add_pd(_mm256_mul_pd(xv, inv_h), base), first);
-        let k = _mm256_min_pd(_mm256_round_pd::<_MM_FROUND_TO_ZERO>(r), last);
+        let from_anchor = _mm256_mul_pd(_mm256_sub_pd(xv, _mm256_set1_pd(self.anchor)), inv_h);
+        let r = _mm256_max_pd(
+            _mm256_add_pd(from_anchor, _mm256_set1_pd(self.anchor_piece)),
+            _mm256_setzero_pd(),
+        );
+        let k = _mm256_min_pd(
+            _mm256_round_pd::<_MM_FROUND_TO_ZERO>(r),
+            _mm256_set1_pd(self.last_f),
+        );
         let t = _mm256_sub_pd(r, k);
         let ki = _mm256_cvttpd_epi32(k);
         let row = |i: i32| {
-            let c = &self.coef[i as usize];
+            // SAFETY: 0 <= i <= last < coef.len(): `k` is a whole number clamped to [0, last]
+            // above (a NaN abscissa gives 0), so its conversion is exact and in range.
+            let c = unsafe { self.coef.get_unchecked(i as usize) };
             _mm256_loadu_pd(c.as_ptr())
         };
         let (r0, r1, r2, r3) = (
@@ -881,16 +854,30 @@ unsafe fn tendon_parts_batch_avx(
     out: &mut [TendonParts],
 ) {
     // SAFETY (of the closure): this function only runs where the CPU has AVX.
-    let lookup = |table: &HermiteTable, x: &[f64; BATCH]| unsafe {
-        let (mut v, mut d) = ([0.0; BATCH], [0.0; BATCH]);
-        for i in (0..BATCH).step_by(4) {
-            let (vi, di) = table.eval4_avx(x[i..i + 4].try_into().expect("four"));
-            v[i..i + 4].copy_from_slice(&vi);
-            d[i..i + 4].copy_from_slice(&di);
-        }
-        (v, d)
-    };
+    let lookup = |table: &HermiteTable, x: &[f64; BATCH]| unsafe { curve_lookups_avx(table, x) };
     tendon_parts_batch_inline(p, scales, l_mt, v_mt, out, lookup);
+}
+
+/// One curve at a batch of abscissae, four at a time. Not inlined, so that a profile shows what
+/// the curves cost (docs/benchmarks.md).
+///
+/// # Safety
+///
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline(never)]
+unsafe fn curve_lookups_avx(
+    table: &HermiteTable,
+    x: &[f64; BATCH],
+) -> ([f64; BATCH], [f64; BATCH]) {
+    let (mut v, mut d) = ([0.0; BATCH], [0.0; BATCH]);
+    for i in (0..BATCH).step_by(4) {
+        let (vi, di) = table.eval4_avx(x[i..i + 4].try_into().expect("four"));
+        v[i..i + 4].copy_from_slice(&vi);
+        d[i..i + 4].copy_from_slice(&di);
+    }
+    (v, d)
 }
 
 #[inline(always)]
@@ -1114,22 +1101,19 @@ mod tests {
     use super::*;
 
     /// Abscissae for the look-up checks: a dense grid across and beyond each curve's domain,
-    /// every segment end and knot with its neighbouring floats, and NaN.
+    /// every knot and both ends of the domain with their neighbouring floats, and NaN.
     fn probe_points(t: &HermiteTable) -> Vec<f64> {
         let (lo, hi) = (t.lo, t.hi);
         let mut xs: Vec<f64> = (0..=4000)
             .map(|i| lo - 0.2 * (hi - lo) + 1.4 * (hi - lo) * i as f64 / 4000.0)
             .collect();
-        for g in &t.segments[..t.used] {
-            for x in [g.end, (g.first_f - g.base) / g.inv_h, lo, hi] {
-                if x.is_finite() {
-                    xs.extend([
-                        x,
-                        f64::from_bits(x.to_bits().wrapping_add(1)),
-                        f64::from_bits(x.to_bits().wrapping_sub(1)),
-                    ]);
-                }
-            }
+        let knots = (0..=t.len()).map(|k| t.anchor + (k as f64 - t.anchor_piece) / t.inv_h);
+        for x in knots.chain([lo, hi]) {
+            xs.extend([
+                x,
+                f64::from_bits(x.to_bits().wrapping_add(1)),
+                f64::from_bits(x.to_bits().wrapping_sub(1)),
+            ]);
         }
         xs.push(f64::NAN);
         xs
@@ -1327,6 +1311,21 @@ mod tests {
             );
             assert!(ds < 1e-3, "{name}: table slope off the Bezier by {ds}");
         }
+    }
+
+    #[test]
+    fn tables_are_exact_at_the_landmarks_of_value_one() {
+        let t = tables();
+        // The active curve's peak (optimal fiber length) and the isometric point of the
+        // force-velocity curve are knots: value and slope exact.
+        assert_eq!(t.active.eval(1.0), (1.0, 0.0));
+        let (fv, dfv) = t.velocity.eval(0.0);
+        assert_eq!(fv, 1.0);
+        assert!((dfv - BezierCurve::force_velocity().eval(0.0).1).abs() < 1e-12 * dfv.abs());
+        // The passive curve reaches 1 at its domain's end, where it meets the straight line.
+        let (lo, hi) = BezierCurve::passive_force_length().domain();
+        assert_eq!(t.passive.eval(hi).0, 1.0);
+        assert_eq!(t.passive.eval(lo).0, 0.0);
     }
 
     #[test]
