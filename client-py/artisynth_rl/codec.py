@@ -7,6 +7,7 @@ an HTTP client costs"); as raw little-endian arrays it costs a few microseconds:
 
 from __future__ import annotations
 
+import functools
 import struct
 import sys
 from dataclasses import dataclass, field
@@ -117,12 +118,62 @@ def _pad8(x: int) -> int:
     return (x + 7) & ~7
 
 
+@dataclass(frozen=True)
+class _Layout:
+    """What a response header says: sizes, info fields, ended episodes and the arrays' offsets."""
+
+    header: dict[str, Any]
+    n: int
+    k: int
+    fields: tuple[str, ...]
+    #: Read-only (shared by every response with this header).
+    final: NDArray[np.intp]
+    obs: int
+    rewards: int
+    flags: int
+    infos: int
+    final_obs: int
+    final_infos: int
+    total: int
+
+
+@functools.lru_cache(maxsize=256)
+def _layout(head: bytes) -> _Layout:
+    """Parse and check a response header (``head``: the bytes after the 8-byte prefix).
+
+    Cached by the header's bytes: a vector env's steps repeat a few headers (the ``final`` list
+    differs only when episodes end), so most responses skip the JSON and the checks.
+    """
+    try:
+        header = json_loads(head)
+        n = int(header["n"])
+        k = int(header["obs_dim"])
+        fields = tuple(str(x) for x in header["info_fields"])
+        final = np.asarray(header.get("final", []), dtype=np.intp).reshape(-1)
+    except (ValueError, KeyError, TypeError) as e:
+        raise ProtocolError(f"bad batch header: {head[:200]!r}") from e
+    f = len(fields)
+    m = int(final.shape[0])
+    if m and (final.min() < 0 or final.max() >= n):
+        raise ProtocolError(f"batch header `final` {final.tolist()} out of range for n = {n}")
+    final.setflags(write=False)
+    off = 8 + len(head)
+    obs_end = off + 4 * n * k
+    rew_end = obs_end + 8 * n
+    infos_off = _pad8(rew_end + 2 * n)
+    infos_end = infos_off + 8 * n * f
+    fobs_end = infos_end + 4 * m * k
+    total = fobs_end + 8 * m * f
+    return _Layout(header, n, k, fields, final, off, obs_end, rew_end, infos_off, infos_end, fobs_end, total)
+
+
 def decode_batch(buf: bytes, copy: bool = True) -> BatchResult:
     """Decode a binary batch response.
 
     Args:
         buf: The response body.
-        copy: Return writable arrays that own their memory (otherwise read-only views of ``buf``).
+        copy: Return writable arrays that own their memory (otherwise read-only views of ``buf``,
+            and a read-only ``final`` shared with other results of the same header).
 
     Raises:
         ProtocolError: for a wrong magic, a malformed header or a length that does not match.
@@ -134,28 +185,10 @@ def decode_batch(buf: bytes, copy: bool = True) -> BatchResult:
         raise ProtocolError(f"batch response magic {magic!r}, expected {RESPONSE_MAGIC!r}")
     if 8 + hlen > len(buf):
         raise ProtocolError(f"batch header length {hlen} runs past the body ({len(buf)} bytes)")
-    try:
-        header = json_loads(buf[8 : 8 + hlen])
-        n = int(header["n"])
-        k = int(header["obs_dim"])
-        fields = [str(x) for x in header["info_fields"]]
-        final = np.asarray(header.get("final", []), dtype=np.intp).reshape(-1)
-    except (ValueError, KeyError, TypeError) as e:
-        raise ProtocolError(f"bad batch header: {buf[8 : 8 + hlen][:200]!r}") from e
-    f = len(fields)
-    m = int(final.shape[0])
-    if m and (final.min() < 0 or final.max() >= n):
-        raise ProtocolError(f"batch header `final` {final.tolist()} out of range for n = {n}")
-    off = 8 + hlen
-    obs_end = off + 4 * n * k
-    rew_end = obs_end + 8 * n
-    flags_end = rew_end + 2 * n
-    infos_off = _pad8(flags_end)
-    infos_end = infos_off + 8 * n * f
-    fobs_end = infos_end + 4 * m * k
-    total = fobs_end + 8 * m * f
-    if total != len(buf):
-        raise ProtocolError(f"batch response is {len(buf)} bytes, expected {total} (n={n}, k={k}, f={f}, m={m})")
+    lay = _layout(bytes(buf[8 : 8 + hlen]))
+    n, k, f, m = lay.n, lay.k, len(lay.fields), int(lay.final.shape[0])
+    if lay.total != len(buf):
+        raise ProtocolError(f"batch response is {len(buf)} bytes, expected {lay.total} (n={n}, k={k}, f={f}, m={m})")
 
     def arr(dtype: np.dtype[np.generic], start: int, count: int) -> NDArray[Any]:
         a = np.frombuffer(buf, dtype=dtype, count=count, offset=start)
@@ -163,16 +196,16 @@ def decode_batch(buf: bytes, copy: bool = True) -> BatchResult:
             return a.astype(dtype.newbyteorder("="))
         return a.copy() if copy else a
 
-    flags = np.frombuffer(buf, dtype=np.uint8, count=2 * n, offset=rew_end) != 0
+    flags = np.frombuffer(buf, dtype=np.uint8, count=2 * n, offset=lay.flags) != 0
     return BatchResult(
-        observations=arr(_F4, off, n * k).reshape(n, k),
-        rewards=arr(_F8, obs_end, n),
+        observations=arr(_F4, lay.obs, n * k).reshape(n, k),
+        rewards=arr(_F8, lay.rewards, n),
         terminated=flags[:n],
         truncated=flags[n:],
-        infos=arr(_F8, infos_off, n * f).reshape(n, f),
-        info_fields=fields,
-        final=final,
-        final_observations=arr(_F4, infos_end, m * k).reshape(m, k),
-        final_infos=arr(_F8, fobs_end, m * f).reshape(m, f),
-        header=header,
+        infos=arr(_F8, lay.infos, n * f).reshape(n, f),
+        info_fields=list(lay.fields),
+        final=lay.final.copy() if copy else lay.final,
+        final_observations=arr(_F4, lay.final_obs, m * k).reshape(m, k),
+        final_infos=arr(_F8, lay.final_infos, m * f).reshape(m, f),
+        header=dict(lay.header),
     )

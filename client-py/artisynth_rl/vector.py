@@ -373,11 +373,14 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         b = self.step_wait_batch()
         n = self.num_envs
         everyone = np.ones(n, dtype=bool)
-        ended = np.zeros(n, dtype=bool)
-        ended[b.final] = True
-        # As in SyncVectorEnv's same-step mode, an environment that autoreset shows its reset's
-        # info (the server reports its distance) and not the step-only keys.
-        step_only = ~ended
+        if b.final.size:
+            ended = np.zeros(n, dtype=bool)
+            ended[b.final] = True
+            # As in SyncVectorEnv's same-step mode, an environment that autoreset shows its
+            # reset's info (the server reports its distance) and not the step-only keys.
+            step_only = ~ended
+        else:  # no episode ended (the usual step): every key is everyone's
+            step_only = everyone
         infos: dict[str, Any] = {}
         for name, col in b.infos.items():
             infos[name] = col

@@ -65,6 +65,32 @@ def test_views_without_copy() -> None:
     assert np.array_equal(r.observations, obs) and r.truncated.tolist() == [True, True]
 
 
+def test_repeated_headers_decode_alike_and_keep_their_own_final() -> None:
+    """Headers are parsed once per distinct header (cached): each response still gets its own rows."""
+    f = len(INFO_FIELDS)
+    bodies = []
+    for seed, final in [(0, []), (1, [1]), (2, []), (3, [1]), (4, [0, 2])]:
+        rng = np.random.default_rng(seed)
+        m = len(final)
+        obs = rng.random((3, 4), dtype=np.float32)
+        body = make_response(obs, rng.standard_normal(3), rng.random(3) < 0.5, rng.random(3) < 0.5,
+                             rng.standard_normal((3, f)), final, rng.random((m, 4), dtype=np.float32),
+                             rng.standard_normal((m, f)))  # fmt: skip
+        bodies.append((body, obs, final))
+    for body, obs, final in bodies:
+        view = decode_batch(body, copy=False)
+        own = decode_batch(body)
+        assert np.array_equal(view.observations, obs) and np.array_equal(own.observations, obs)
+        assert view.final.tolist() == final and own.final.tolist() == final
+        assert not view.final.flags.writeable and own.final.flags.writeable
+        own.final[...] = 0  # a copy: the next response with this header is not affected
+        own.info_fields.append("x")
+        own.header["n"] = -1
+    for body, _, final in bodies:
+        r = decode_batch(body)
+        assert r.final.tolist() == final and r.info_fields == list(INFO_FIELDS) and r.header["n"] == 3
+
+
 def test_request_shape_mismatch() -> None:
     with pytest.raises(ValueError):
         encode_step(np.zeros(3, np.uint64), np.zeros((2, 4), np.float32), autoreset=False)

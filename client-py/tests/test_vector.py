@@ -64,6 +64,10 @@ def check_against_singles(venv: ArtiSynthVectorEnv, ref: list[dict[str, Any]], s
         assert obs.dtype == np.float32 and obs.shape == (venv.num_envs, venv.single_observation_space.shape[0])
         assert np.array_equal(obs, np.stack(want["obs"])), f"step {t}"
         assert rew.tolist() == want["rew"]
+        # Info columns in the types of the single env's JSON infos.
+        assert info["success"].dtype == np.bool_ and info["diverged"].dtype == np.bool_
+        assert info["step"].dtype == np.int64 and info["clipped"].dtype == np.int64
+        assert info["distance"].dtype == np.float64 and info["phi_u"].dtype == np.float64
         assert term.tolist() == want["term"] and trunc.tolist() == want["trunc"]
         ended = sorted(want["final"])
         if ended:
