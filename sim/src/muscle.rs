@@ -343,17 +343,17 @@ impl BezierCurve {
                 k => anchor + (k as f64 - left as f64) * h,
             };
             let coef = self.hermite_pieces(pieces, knot_x, h);
-            let worst = (0..pieces)
+            // Stops at the first point off by more than the tolerance (most counts tried fail).
+            let within = (0..pieces)
                 .flat_map(|k| (1..8).map(move |j| (k, j as f64 / 8.0)))
                 .map(|(k, t)| (k, t, anchor + (k as f64 - left as f64 + t) * h))
                 .filter(|&(_, _, x)| x > lo && x < hi)
-                .map(|(k, t, x)| {
+                .all(|(k, t, x)| {
                     let c = &coef[k];
                     let y = c[0] + t * (c[1] + t * (c[2] + t * c[3]));
-                    (y - self.eval(x).0).abs()
-                })
-                .fold(0.0, f64::max);
-            if worst <= tolerance || pieces >= 65_536 {
+                    (y - self.eval(x).0).abs() <= tolerance
+                });
+            if within || pieces >= 65_536 {
                 return HermiteTable {
                     lo,
                     hi,
