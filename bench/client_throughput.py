@@ -21,6 +21,9 @@ Without ``--url`` it starts the server with ``launch_server()`` (``$ARTISYNTH_SE
   network and Python excluded). The server has no benchmark route, so this is its in-process
   batch rate as measured by the server while serving them (from the one-connection rows: with
   several connections the requests overlap and their times do not add up to a rate).
+- raw socket client, N: the same batch steps from a client that only sends the request (framed
+  as the vector env frames it) and reads the answer to its ``Content-Length``, decoding nothing:
+  its share of the server's rate is the floor that the HTTP round trip itself leaves.
 - physics only: ``sim-tool bench-step`` (release build), this project's step alone on one core,
   for reference (the ceiling the server's batch rate approaches per core).
 - MuJoCo: MyoTorso (210 muscles, ``models/tools/myotorso.py`` ``load_model()``) in this
@@ -41,6 +44,7 @@ import json
 import os
 import platform
 import re
+import socket
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -56,7 +60,10 @@ sys.path.insert(0, str(REPO / "models" / "tools"))
 sys.path.insert(0, str(REPO / "bench"))
 
 from artisynth_rl import ArtiSynthBase, ArtiSynthVectorEnv, launch_server  # noqa: E402
-from artisynth_rl._http import HttpClient  # noqa: E402
+from artisynth_rl._http import BATCH, HttpClient  # noqa: E402
+from artisynth_rl.codec import step_prefix  # noqa: E402
+
+_CONTENT_LENGTH = re.compile(rb"\r\ncontent-length: *(\d+)", re.IGNORECASE)
 
 SPINE = "lumbar-spine"
 P2P = "point2point"
@@ -190,6 +197,57 @@ def bench_vector(
     return Row(f"vector env, binary batch, N = {n} ({model})", rate, elapsed / calls * 1e6, note), server_rate
 
 
+def bench_raw_socket(
+    url: str, model: str, n: int, seconds: float, metrics: HttpClient, config: dict[str, Any] | None = None
+) -> tuple[Row, float | None]:
+    """The same batch steps from a client that does nothing but send and read them: the floor.
+
+    The request is framed as the vector env frames it (its HTTP head, the batch header and ids,
+    then the actions); the answer is read until its ``Content-Length`` and not decoded. What
+    this client leaves of the server's rate is what the HTTP round trip itself costs.
+    """
+    venv = ArtiSynthVectorEnv(n, url, model, config=config)
+    venv.reset(seed=0)
+    d = venv.single_action_space.shape[0]
+    prefix = step_prefix(np.asarray(venv.env_ids, dtype=np.uint64), d, autoreset=True)
+    framing = HttpClient(url)
+    head = framing.head("POST", "/batch/step", len(prefix) + 4 * n * d, content_type=BATCH, accept=BATCH) + prefix
+    framing.close()
+    bodies = [a.astype(np.float32).tobytes() for a in actions_for(np.random.default_rng(n), venv.action_space.shape)]
+    host, port = url.split("//", 1)[1].rsplit(":", 1)
+    sock = socket.create_connection((host, int(port)))
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    buf = bytearray(1 << 22)
+    view = memoryview(buf)
+
+    def step(i: int) -> None:
+        sock.sendmsg([head, bodies[i % len(bodies)]])
+        got, need = 0, -1
+        while need < 0 or got < need:
+            r = sock.recv_into(view[got:])
+            if not r:
+                raise ConnectionError("the server closed the connection")
+            got += r
+            if need < 0 and (end := buf.find(b"\r\n\r\n", 0, got)) >= 0:
+                m = _CONTENT_LENGTH.search(bytes(buf[:end]))
+                if m is None:
+                    raise ConnectionError("an answer without Content-Length")
+                need = end + 4 + int(m.group(1))
+
+    with measure_server(metrics, "/batch/step") as srv:
+        calls, elapsed = timed(step, seconds)
+    sock.close()
+    venv.close()
+    rate = calls * n / elapsed
+    server_rate = srv[1] * n / srv[0] if srv else None
+    note = ""
+    if server_rate is not None:
+        note = f"server in-process {server_rate:,.0f} steps/s; this client gets {rate / server_rate:.0%}"
+    return Row(f"raw socket client, binary batch, N = {n} (send and read only)", rate, elapsed / calls * 1e6, note), (
+        rate / server_rate if server_rate else None
+    )
+
+
 def bench_mujoco(seconds: float) -> Row | None:
     try:
         import mujoco
@@ -278,6 +336,8 @@ def run(url: str, args: argparse.Namespace) -> str:
         for c in args.connections:
             if c > 1 and n >= 2 * c:
                 jobs[f"vec{n}c{c}"] = lambda n=n, c=c: bench_vector(url, args.model, n, sec, metrics, c, args.config)
+    ref = 64 if 64 in args.sizes else max(args.sizes)
+    jobs["raw"] = lambda: bench_raw_socket(url, args.model, ref, sec, metrics, args.config)
     jobs["physics"] = lambda: (bench_sim_tool(args.sim_tool, sec), None)
     jobs["mujoco"] = lambda: (bench_mujoco(sec), None)
     jobs["mujoco_all"] = lambda: (bench_mujoco_all_cores(sec), None)
@@ -294,6 +354,8 @@ def run(url: str, args: argparse.Namespace) -> str:
     rows = [best[k][0] for k in ("health", "spine", "p2p")]
     vec = {n: best[f"vec{n}"][0].steps_per_s for n in args.sizes}
     rows += [best[k][0] for k in best if k.startswith("vec")]
+    if "raw" in best:
+        rows.append(best["raw"][0])
     ref_n = 64 if 64 in vec else max(vec)
     # The server's own rate: the best over the repeats of that row (each measured with its run).
     server_runs = [x for _, x in results[f"vec{ref_n}"] if x is not None]
@@ -331,6 +393,12 @@ def run(url: str, args: argparse.Namespace) -> str:
             summary.append(
                 f"vector env N = {ref_n}, {conns} connection(s) / server in-process: {frac:.0%} (goal >= 90 %): "
                 + ("met" if frac >= 0.9 else "NOT met")
+            )
+        raw_shares = [x for _, x in results.get("raw", []) if x is not None]
+        if raw_shares:
+            summary.append(
+                f"raw socket client N = {ref_n} (send and read only, nothing decoded) / server in-process: "
+                f"{max(raw_shares):.0%} (the HTTP round trip's own floor, best of the repeats)"
             )
     else:
         summary.append("server in-process rate: the server reported no /batch/step latency in /metrics; row skipped")
