@@ -43,6 +43,9 @@ pub struct LowRankHessian {
     pub(super) vm: Vec<f64>,
     /// Diagonal of `H`.
     pub(super) diag: Vec<f64>,
+    /// The free set whose `C` is in `c` and whose capacitance factor is in `s`, if they are
+    /// (a dual Newton iteration whose partition did not change asks for the same factor again).
+    pub(super) factored: Option<Vec<usize>>,
     /// Dual Newton workspaces.
     pub(super) dual: DualWork,
 }
@@ -115,6 +118,7 @@ impl LowRankHessian {
         }
         self.n = n;
         self.m = m;
+        self.factored = None;
         self.d.clear();
         self.d.extend(d.iter());
         self.inv_d.clear();
@@ -156,6 +160,10 @@ impl LowRankHessian {
     /// Gather `C = Bᵀ[F, :] D_F^{-1/2}` for the index list `free` and factor the capacitance
     /// matrix `I + Cᵀ C` (`m × m`) into `self.s`.
     pub(super) fn factor_capacitance(&mut self, free: &[usize]) -> bool {
+        if self.factored.as_deref() == Some(free) {
+            return true;
+        }
+        let mut factored = self.factored.take().unwrap_or_default();
         let (m, n, k) = (self.m, self.n, free.len());
         self.c.clear();
         self.c.resize(m * k, 0.0);
@@ -175,7 +183,13 @@ impl LowRankHessian {
                 self.s[q * m + p] = dot(cp, cq) + if p == q { 1.0 } else { 0.0 };
             }
         }
-        cholesky_in_place(&mut self.s, m)
+        let ok = cholesky_in_place(&mut self.s, m);
+        if ok {
+            factored.clear();
+            factored.extend_from_slice(free);
+            self.factored = Some(factored);
+        }
+        ok
     }
 
     /// Woodbury solve of `H_FF y = rhs` with the capacitance factor already in `self.s`:
@@ -227,6 +241,7 @@ impl BoxQpHessian for LowRankHessian {
         let m = self.m;
         if k <= m {
             // Direct: H_FF = D_F + B_Fᵀ B_F, k × k.
+            self.factored = None;
             self.s.clear();
             self.s.resize(k * k, 0.0);
             for (cj, &j) in free.iter().enumerate() {
