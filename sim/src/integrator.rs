@@ -172,6 +172,38 @@ fn assemble_spring_damping(
     if !analytic_stiffness_applies(model) {
         return assemble_spring_damping_rows(model, h, data, u0, a, q);
     }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above).
+        unsafe { assemble_spring_damping_avx(model, h, data, u0, a, q) };
+        return;
+    }
+    assemble_spring_damping_inline(model, h, data, u0, a, q);
+}
+
+/// [`assemble_spring_damping`] compiled for AVX (the same operations, so the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn assemble_spring_damping_avx(
+    model: &Model,
+    h: f64,
+    data: &Data,
+    u0: &[f64],
+    a: &mut [f64],
+    q: &mut [f64],
+) {
+    assemble_spring_damping_inline(model, h, data, u0, a, q);
+}
+
+#[inline(always)]
+fn assemble_spring_damping_inline(
+    model: &Model,
+    h: f64,
+    data: &Data,
+    u0: &[f64],
+    a: &mut [f64],
+    q: &mut [f64],
+) {
     let nv = model.nv();
     let sp = &model.springs;
     for s in 0..sp.name.len() {
@@ -311,6 +343,39 @@ fn assemble_elastic_stiffness(
     if !analytic_stiffness_applies(model) {
         return assemble_elastic_stiffness_fd(model, params, data, u0, a, rhs);
     }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above).
+        unsafe { assemble_elastic_stiffness_avx(model, params, data, u0, a, rhs) };
+        return;
+    }
+    assemble_elastic_stiffness_inline(model, params, data, u0, a, rhs);
+}
+
+/// [`assemble_elastic_stiffness`] compiled for AVX (the same operations in the same order, so
+/// the same bits: only the instructions LLVM may choose differ).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn assemble_elastic_stiffness_avx(
+    model: &Model,
+    params: &SimParams,
+    data: &mut Data,
+    u0: &[f64],
+    a: &mut [f64],
+    rhs: &mut [f64],
+) {
+    assemble_elastic_stiffness_inline(model, params, data, u0, a, rhs);
+}
+
+#[inline(always)]
+fn assemble_elastic_stiffness_inline(
+    model: &Model,
+    params: &SimParams,
+    data: &mut Data,
+    u0: &[f64],
+    a: &mut [f64],
+    rhs: &mut [f64],
+) {
     let h2 = params.timestep * params.timestep;
     let nv = model.nv();
     let mut add_block = |rk: usize, ck: usize, k: &Rows6| {
@@ -833,6 +898,55 @@ pub fn step_in_range(model: &Model, params: &SimParams, data: &mut Data) -> Opti
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The stages built for AVX give the bits of their portable builds (the same source), at
+    /// bent postures: the springs' damping and stiffness, and the solve of the factored system.
+    #[test]
+    fn avx_builds_of_the_stages_are_bit_identical_to_the_portable_ones() {
+        let model = crate::model::builtin::load("lumbar-spine").expect("model");
+        let params = SimParams::with_timestep(model.timestep);
+        let mut data = Data::new(&model);
+        let (nm, nv, h) = (model.num_muscles(), model.nv(), params.timestep);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for s in 0..30 {
+            let e: Vec<f64> = (0..nm)
+                .map(|m| ((m * 31 + s * 7) % 19) as f64 / 18.0)
+                .collect();
+            step(&model, &params, &mut data, &e).expect("step");
+            if s % 10 != 9 {
+                continue;
+            }
+            for st in data.spring_states.iter_mut().enumerate() {
+                *st.1 = SpringState::new(&model, &data.poses, SpringId(st.0));
+            }
+            let mut u0 = vec![0.0; nv];
+            gather_velocity(&model, &data, &mut u0);
+            let zeros = || (vec![0.0; nv * nv], vec![0.0; nv]);
+            let ((mut a1, mut q1), (mut a2, mut q2)) = (zeros(), zeros());
+            assemble_spring_damping(&model, h, &data, &u0, &mut a1, &mut q1);
+            assemble_spring_damping_inline(&model, h, &data, &u0, &mut a2, &mut q2);
+            assert_eq!((bits(&a1), bits(&q1)), (bits(&a2), bits(&q2)), "damping");
+            let ((mut a1, mut r1), (mut a2, mut r2)) = (zeros(), zeros());
+            assemble_elastic_stiffness(&model, &params, &mut data, &u0, &mut a1, &mut r1);
+            assemble_elastic_stiffness_inline(&model, &params, &mut data, &u0, &mut a2, &mut r2);
+            assert_eq!((bits(&a1), bits(&r1)), (bits(&a2), bits(&r2)), "stiffness");
+            assert!(a1.iter().any(|x| *x != 0.0) && r1.iter().any(|x| *x != 0.0));
+            // The solve of this step's factored system.
+            let stride = crate::linalg::padded_stride(nv);
+            let mut b1: Vec<f64> = (0..nv).map(|i| (i as f64 * 0.37).sin()).collect();
+            let mut b2 = b1.clone();
+            crate::linalg::lu_solve_padded(&data.system_padded, nv, stride, &data.pivots, &mut b1);
+            crate::linalg::lu_solve_padded_portable(
+                &data.system_padded,
+                nv,
+                stride,
+                &data.pivots,
+                &mut b2,
+            );
+            assert_eq!(bits(&b1), bits(&b2), "solve");
+            assert!(b1.iter().all(|x| x.is_finite()));
+        }
+    }
 
     /// The muscles' part of the system, by pairs of reachable blocks, against the dense sum
     /// `sum_m w_m j_m j_m^T` over whole rows, at bent postures with varied activations; and every

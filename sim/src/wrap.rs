@@ -30,7 +30,7 @@ pub struct Wrapped {
 
 /// Wrap over a circle of radius `r` at the origin in 2-D. Returns the tangent points and the arc
 /// angle (radians, >= 0) when the path wraps.
-#[inline]
+#[inline(always)]
 fn wrap_circle(
     p: Vector2<f64>,
     q: Vector2<f64>,
@@ -112,7 +112,7 @@ fn ccw_angle(a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
 }
 
 /// Wrap the segment P-Q over an infinite cylinder of radius `r` about the local z axis.
-#[inline]
+#[inline(always)]
 pub fn wrap_cylinder(
     p: &Vector3<f64>,
     q: &Vector3<f64>,
@@ -138,7 +138,7 @@ pub fn wrap_cylinder(
 }
 
 /// Wrap the segment P-Q over a sphere of radius `r` at the origin.
-#[inline]
+#[inline(always)]
 pub fn wrap_sphere(
     p: &Vector3<f64>,
     q: &Vector3<f64>,
