@@ -233,6 +233,24 @@ pub fn forward(model: &Model, data: &mut Data) {
 /// length Jacobians of [`path_update`] and the state's velocities and activations.
 #[inline(never)]
 fn muscle_forces(model: &Model, data: &mut Data) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above).
+        unsafe { muscle_forces_avx(model, data) };
+        return;
+    }
+    muscle_forces_inline(model, data);
+}
+
+/// [`muscle_forces`] compiled for AVX (the same operations, so the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn muscle_forces_avx(model: &Model, data: &mut Data) {
+    muscle_forces_inline(model, data);
+}
+
+#[inline(always)]
+fn muscle_forces_inline(model: &Model, data: &mut Data) {
     let nv = model.nv();
     let mut u = std::mem::take(&mut data.velocity);
     gather_velocity(model, data, &mut u);
@@ -284,5 +302,41 @@ fn muscle_forces(model: &Model, data: &mut Data) {
         *passive = parts.passive;
         *force = parts.force(act);
         *fiber = parts.fiber_length;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The muscle forces built for AVX give the bits of their portable build (the same source).
+    #[test]
+    fn avx_build_of_the_muscle_forces_is_bit_identical_to_the_portable_one() {
+        let model = crate::model::builtin::load("lumbar-spine").expect("model");
+        let params = crate::SimParams::with_timestep(model.timestep);
+        let mut data = Data::new(&model);
+        let nm = model.num_muscles();
+        for s in 0..20 {
+            let e: Vec<f64> = (0..nm)
+                .map(|m| ((m * 13 + s * 5) % 17) as f64 / 16.0)
+                .collect();
+            crate::step(&model, &params, &mut data, &e).expect("step");
+            if s % 5 != 4 {
+                continue;
+            }
+            let mut portable = data.clone();
+            muscle_forces(&model, &mut data);
+            muscle_forces_inline(&model, &mut portable);
+            let bits = |d: &Data| {
+                (d.muscle_velocity
+                    .iter()
+                    .chain(&d.muscle_force)
+                    .chain(&d.fiber_length))
+                .map(|x| x.to_bits())
+                .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&data), bits(&portable), "step {s}");
+            assert!(data.muscle_force.iter().any(|f| *f > 0.0));
+        }
     }
 }
