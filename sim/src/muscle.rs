@@ -470,7 +470,8 @@ impl HermiteTable {
         // All four below the domain (e.g. fibers too short for passive force): the straight line
         // alone, as `eval` computes it.
         let low = _mm256_cmp_pd::<_CMP_LE_OQ>(xv, _mm256_set1_pd(self.lo));
-        if _mm256_movemask_pd(low) == 0b1111 {
+        // Every lane's sign bit set (one `vtestpd`).
+        if _mm256_testc_pd(low, _mm256_castsi256_pd(_mm256_set1_epi64x(-1))) != 0 {
             let (mut v, d) = ([0.0; 4], [self.low.1; 4]);
             for i in 0..4 {
                 v[i] = self.low.0 + self.low.1 * (x[i] - self.lo);
@@ -516,7 +517,8 @@ impl HermiteTable {
         // Straight lines outside the domain (the low side last, so that it wins, as in `eval`):
         // value y0 + k (x - x0), slope k; skipped when every lane lies inside.
         let high = _mm256_cmp_pd::<_CMP_GE_OQ>(xv, _mm256_set1_pd(self.hi));
-        if _mm256_movemask_pd(_mm256_or_pd(low, high)) != 0 {
+        let outside = _mm256_or_pd(low, high);
+        if _mm256_testz_pd(outside, outside) == 0 {
             for (mask, x0, (y0, k)) in [(high, self.hi, self.high), (low, self.lo, self.low)] {
                 let k = _mm256_set1_pd(k);
                 let line = add(
