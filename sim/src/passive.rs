@@ -120,7 +120,9 @@ pub fn spring_stiffness_at(
 pub(crate) type Rows6 = [[f64; 6]; 6];
 
 /// [`spring_stiffness_at`] with each block by rows (what the step's assembly adds row by row).
-#[inline]
+/// Always inlined: the step's assembly, built for AVX where the CPU has it, then builds this
+/// for AVX too.
+#[inline(always)]
 pub(crate) fn spring_stiffness_rows_at(
     model: &Model,
     poses: &[Pose],
