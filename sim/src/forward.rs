@@ -3,6 +3,7 @@
 
 use nalgebra::Vector3;
 
+use crate::avx::avx_dispatch;
 use crate::coords::Target;
 use crate::data::Data;
 use crate::model::file::TendonModel;
@@ -30,23 +31,10 @@ pub fn muscle_arrays(model: &Model) -> MuscleArrays<'_> {
     }
 }
 
-/// Recompute muscle paths, lengths, length Jacobians and touched-body masks from `data.poses`.
-pub fn path_update(model: &Model, data: &mut Data) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: the CPU supports AVX (checked just above).
-        unsafe { path_update_avx(model, data) };
-        return;
-    }
-    path_update_inline(model, data);
-}
-
-/// [`path_update`] built for AVX (the same operations; wider registers and three-operand
-/// instructions, so fewer of them).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-unsafe fn path_update_avx(model: &Model, data: &mut Data) {
-    path_update_inline(model, data);
+avx_dispatch! {
+    /// Recompute muscle paths, lengths, length Jacobians and touched-body masks from
+    /// `data.poses`.
+    pub fn path_update via path_update_avx => path_update_inline(model: &Model, data: &mut Data)
 }
 
 #[inline(always)]
@@ -229,24 +217,11 @@ pub fn forward(model: &Model, data: &mut Data) {
     muscle_forces(model, data);
 }
 
-/// Muscle lengthening speeds (`J u`) and forces with their derivatives, from the lengths and
-/// length Jacobians of [`path_update`] and the state's velocities and activations.
-#[inline(never)]
-fn muscle_forces(model: &Model, data: &mut Data) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: the CPU supports AVX (checked just above).
-        unsafe { muscle_forces_avx(model, data) };
-        return;
-    }
-    muscle_forces_inline(model, data);
-}
-
-/// [`muscle_forces`] compiled for AVX (the same operations, so the same bits).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-unsafe fn muscle_forces_avx(model: &Model, data: &mut Data) {
-    muscle_forces_inline(model, data);
+avx_dispatch! {
+    /// Muscle lengthening speeds (`J u`) and forces with their derivatives, from the lengths and
+    /// length Jacobians of [`path_update`] and the state's velocities and activations.
+    #[inline(never)]
+    fn muscle_forces via muscle_forces_avx => muscle_forces_inline(model: &Model, data: &mut Data)
 }
 
 #[inline(always)]

@@ -16,6 +16,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
+use crate::avx::avx_dispatch;
 use crate::data::{Data, Divergence};
 use crate::forward::{forward, gather_velocity};
 use crate::kinematics::{Pose, SpringState};
@@ -153,46 +154,23 @@ fn add_explicit_forces(model: &Model, data: &Data, q: &mut [f64]) {
     }
 }
 
-/// Spring damping: Q += -S^T W S u0, A += h S^T W S. The twist rows are non-zero only on the
-/// blocks of the spring's two bodies.
-///
-/// For springs between dynamic (or fixed) bodies, S is `sign [I, -[r]x; 0, I]` on each end's
-/// block (r from the end's centre of mass to the child attachment; sign + for the child, - for
-/// the parent), so the products are formed by 3 x 3 blocks; springs on a kinematic body take
-/// the general twist rows of [`spring_twist_rows`].
-#[inline(never)]
-fn assemble_spring_damping(
-    model: &Model,
-    h: f64,
-    data: &Data,
-    u0: &[f64],
-    a: &mut [f64],
-    q: &mut [f64],
-) {
-    if !analytic_stiffness_applies(model) {
-        return assemble_spring_damping_rows(model, h, data, u0, a, q);
-    }
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: the CPU supports AVX (checked just above).
-        unsafe { assemble_spring_damping_avx(model, h, data, u0, a, q) };
-        return;
-    }
-    assemble_spring_damping_inline(model, h, data, u0, a, q);
-}
-
-/// [`assemble_spring_damping`] compiled for AVX (the same operations, so the same bits).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-unsafe fn assemble_spring_damping_avx(
-    model: &Model,
-    h: f64,
-    data: &Data,
-    u0: &[f64],
-    a: &mut [f64],
-    q: &mut [f64],
-) {
-    assemble_spring_damping_inline(model, h, data, u0, a, q);
+avx_dispatch! {
+    /// Spring damping: Q += -S^T W S u0, A += h S^T W S. The twist rows are non-zero only on the
+    /// blocks of the spring's two bodies.
+    ///
+    /// For springs between dynamic (or fixed) bodies, S is `sign [I, -[r]x; 0, I]` on each end's
+    /// block (r from the end's centre of mass to the child attachment; sign + for the child, - for
+    /// the parent), so the products are formed by 3 x 3 blocks; springs on a kinematic body take
+    /// the general twist rows of [`spring_twist_rows`].
+    #[inline(never)]
+    fn assemble_spring_damping via assemble_spring_damping_avx => assemble_spring_damping_inline(
+        model: &Model,
+        h: f64,
+        data: &Data,
+        u0: &[f64],
+        a: &mut [f64],
+        q: &mut [f64],
+    )
 }
 
 #[inline(always)]
@@ -204,6 +182,9 @@ fn assemble_spring_damping_inline(
     a: &mut [f64],
     q: &mut [f64],
 ) {
+    if !analytic_stiffness_applies(model) {
+        return assemble_spring_damping_rows(model, h, data, u0, a, q);
+    }
     let nv = model.nv();
     let sp = &model.springs;
     for s in 0..sp.name.len() {
@@ -328,43 +309,19 @@ fn assemble_spring_damping_rows(
     }
 }
 
-/// Position stiffness K of springs and body-fixed loads: A -= h^2 K, rhs += h^2 K u0. Analytic
-/// ([`spring_stiffness`], [`load_stiffness`]) unless a spring or load acts on a kinematic body;
-/// then by forward differences of the elastic forces.
-#[inline(never)]
-fn assemble_elastic_stiffness(
-    model: &Model,
-    params: &SimParams,
-    data: &mut Data,
-    u0: &[f64],
-    a: &mut [f64],
-    rhs: &mut [f64],
-) {
-    if !analytic_stiffness_applies(model) {
-        return assemble_elastic_stiffness_fd(model, params, data, u0, a, rhs);
-    }
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: the CPU supports AVX (checked just above).
-        unsafe { assemble_elastic_stiffness_avx(model, params, data, u0, a, rhs) };
-        return;
-    }
-    assemble_elastic_stiffness_inline(model, params, data, u0, a, rhs);
-}
-
-/// [`assemble_elastic_stiffness`] compiled for AVX (the same operations in the same order, so
-/// the same bits: only the instructions LLVM may choose differ).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-unsafe fn assemble_elastic_stiffness_avx(
-    model: &Model,
-    params: &SimParams,
-    data: &mut Data,
-    u0: &[f64],
-    a: &mut [f64],
-    rhs: &mut [f64],
-) {
-    assemble_elastic_stiffness_inline(model, params, data, u0, a, rhs);
+avx_dispatch! {
+    /// Position stiffness K of springs and body-fixed loads: A -= h^2 K, rhs += h^2 K u0. Analytic
+    /// ([`spring_stiffness`], [`load_stiffness`]) unless a spring or load acts on a kinematic body;
+    /// then by forward differences of the elastic forces.
+    #[inline(never)]
+    fn assemble_elastic_stiffness via assemble_elastic_stiffness_avx => assemble_elastic_stiffness_inline(
+        model: &Model,
+        params: &SimParams,
+        data: &mut Data,
+        u0: &[f64],
+        a: &mut [f64],
+        rhs: &mut [f64],
+    )
 }
 
 #[inline(always)]
@@ -376,6 +333,9 @@ fn assemble_elastic_stiffness_inline(
     a: &mut [f64],
     rhs: &mut [f64],
 ) {
+    if !analytic_stiffness_applies(model) {
+        return assemble_elastic_stiffness_fd(model, params, data, u0, a, rhs);
+    }
     let h2 = params.timestep * params.timestep;
     let nv = model.nv();
     let mut add_block = |rk: usize, ck: usize, k: &Rows6| {

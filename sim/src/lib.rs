@@ -27,6 +27,7 @@
 // Numeric kernels index several arrays with one loop variable; iterator chains read worse there.
 #![allow(clippy::needless_range_loop)]
 
+mod avx;
 pub mod coords;
 pub mod data;
 pub mod env;

@@ -7,6 +7,8 @@
 //!   positive definite systems of [`crate::qp`];
 //! - [`dot`], [`axpy`]: the vector kernels of [`crate::qp`], with a fixed summation order.
 
+use crate::avx::avx_dispatch;
+
 /// Factor the row-major `n x n` matrix `a` in place (L unit-lower, U upper) and record the row
 /// pivots. Returns false when the matrix is singular or not finite. Always inlined, so that a
 /// caller built for wider vectors (the step's AVX build) gets the row updates that wide.
@@ -276,23 +278,17 @@ fn lu_factor_padded_with(
     true
 }
 
-/// [`lu_solve`] for a factorization from [`lu_factor_padded`] (row stride `stride`), each row's
-/// sum by [`dot`] (four partial sums; the same result as [`lu_solve`] up to rounding).
-/// Built for AVX when the CPU has it (the same operations, so the same bits).
-pub fn lu_solve_padded(lu: &[f64], n: usize, stride: usize, piv: &[usize], b: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: the CPU supports AVX (checked just above).
-        unsafe { lu_solve_padded_avx(lu, n, stride, piv, b) };
-        return;
-    }
-    lu_solve_padded_portable(lu, n, stride, piv, b);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-unsafe fn lu_solve_padded_avx(lu: &[f64], n: usize, stride: usize, piv: &[usize], b: &mut [f64]) {
-    lu_solve_padded_portable(lu, n, stride, piv, b);
+avx_dispatch! {
+    /// [`lu_solve`] for a factorization from [`lu_factor_padded`] (row stride `stride`), each row's
+    /// sum by [`dot`] (four partial sums; the same result as [`lu_solve`] up to rounding).
+    /// Built for AVX when the CPU has it (the same operations, so the same bits).
+    pub fn lu_solve_padded via lu_solve_padded_avx => lu_solve_padded_portable(
+        lu: &[f64],
+        n: usize,
+        stride: usize,
+        piv: &[usize],
+        b: &mut [f64],
+    )
 }
 
 /// [`lu_solve_padded`]'s portable build (also what its AVX build inlines).

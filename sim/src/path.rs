@@ -3,6 +3,7 @@
 
 use nalgebra::Vector3;
 
+use crate::avx::avx_dispatch;
 use crate::kinematics::Pose;
 use crate::model::{BodyId, Model, PathElement, WrapKind};
 use crate::wrap::{wrap_cylinder, wrap_sphere};
@@ -89,34 +90,18 @@ pub fn reach_mask(model: &Model, m: usize) -> u64 {
         .fold(0, |a, b| a | b)
 }
 
-/// Compute muscle `m`'s world path into `out` (which must hold [`max_points`] entries). Returns
-/// the number of points written and the path length.
-///
-/// Built for AVX when the CPU has it (detected at run time; the same operations, so the same
-/// bits), else the portable build.
-pub fn compute_path(
-    model: &Model,
-    poses: &[Pose],
-    m: usize,
-    out: &mut [PathPoint],
-) -> (usize, f64) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: the CPU supports AVX (checked just above).
-        return unsafe { compute_path_avx(model, poses, m, out) };
-    }
-    compute_path_inline(model, poses, m, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-unsafe fn compute_path_avx(
-    model: &Model,
-    poses: &[Pose],
-    m: usize,
-    out: &mut [PathPoint],
-) -> (usize, f64) {
-    compute_path_inline(model, poses, m, out)
+avx_dispatch! {
+    /// Compute muscle `m`'s world path into `out` (which must hold [`max_points`] entries). Returns
+    /// the number of points written and the path length.
+    ///
+    /// Built for AVX when the CPU has it (detected at run time; the same operations, so the same
+    /// bits), else the portable build.
+    pub fn compute_path via compute_path_avx => compute_path_inline(
+        model: &Model,
+        poses: &[Pose],
+        m: usize,
+        out: &mut [PathPoint],
+    ) -> (usize, f64)
 }
 
 #[inline(always)]
