@@ -7,7 +7,6 @@ an HTTP client costs"); as raw little-endian arrays it costs a few microseconds:
 
 from __future__ import annotations
 
-import functools
 import struct
 import sys
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ __all__ = [
     "REQUEST_MAGIC",
     "RESPONSE_MAGIC",
     "BatchResult",
+    "decode_arrays",
     "decode_batch",
     "encode_batch",
     "encode_step",
@@ -128,6 +128,10 @@ class _Layout:
     fields: tuple[str, ...]
     #: Read-only (shared by every response with this header).
     final: NDArray[np.intp]
+    #: ``(0, k)`` float32 and ``(0, f)`` float64: the final observations and infos when no
+    #: episode ended (no elements, so sharing them is harmless).
+    no_final_obs: NDArray[np.float32]
+    no_final_infos: NDArray[np.float64]
     obs: int
     rewards: int
     flags: int
@@ -137,12 +141,12 @@ class _Layout:
     total: int
 
 
-@functools.lru_cache(maxsize=256)
 def _layout(head: bytes) -> _Layout:
     """Parse and check a response header (``head``: the bytes after the 8-byte prefix).
 
-    Cached by the header's bytes: a vector env's steps repeat a few headers (the ``final`` list
-    differs only when episodes end), so most responses skip the JSON and the checks.
+    Cached by the header's bytes (:func:`_layout_of`): a vector env's steps repeat a few headers
+    (the ``final`` list differs only when episodes end), so most responses skip the JSON and the
+    checks.
     """
     try:
         header = json_loads(head)
@@ -164,7 +168,24 @@ def _layout(head: bytes) -> _Layout:
     infos_end = infos_off + 8 * n * f
     fobs_end = infos_end + 4 * m * k
     total = fobs_end + 8 * m * f
-    return _Layout(header, n, k, fields, final, off, obs_end, rew_end, infos_off, infos_end, fobs_end, total)
+    no_obs, no_infos = np.zeros((0, k), dtype=np.float32), np.zeros((0, f), dtype=np.float64)
+    return _Layout(
+        header, n, k, fields, final, no_obs, no_infos, off, obs_end, rew_end, infos_off, infos_end, fobs_end, total
+    )
+
+
+#: Layouts by header bytes (a plain dict: its lookup stays fast when the client's caches are
+#: cold, right after a batch). A vector env's steps repeat a few headers.
+_LAYOUTS: dict[bytes, _Layout] = {}
+
+
+def _layout_of(head: bytes) -> _Layout:
+    lay = _LAYOUTS.get(head)
+    if lay is None:
+        if len(_LAYOUTS) >= 256:
+            _LAYOUTS.clear()
+        lay = _LAYOUTS[head] = _layout(head)
+    return lay
 
 
 def decode_batch(buf: bytes, copy: bool = True) -> BatchResult:
@@ -172,11 +193,50 @@ def decode_batch(buf: bytes, copy: bool = True) -> BatchResult:
 
     Args:
         buf: The response body.
-        copy: Return writable arrays that own their memory (otherwise read-only views of ``buf``,
-            and a read-only ``final`` shared with other results of the same header).
+        copy: Return writable arrays that do not share memory with ``buf`` (views of one copy of
+            it) instead of read-only views of ``buf``, and a ``final`` of the result's own
+            instead of a read-only one shared with other results of the same header.
 
     Raises:
-        ProtocolError: for a wrong magic, a malformed header or a length that does not match.
+        ProtocolError: for a wrong magic, a malformed header, a flag other than 0 or 1 or a length
+            that does not match.
+    """
+    lay, obs, rewards, flags, infos, final_obs, final_infos = decode_arrays(buf, copy)
+    n = lay.n
+    return BatchResult(
+        observations=obs,
+        rewards=rewards,
+        terminated=flags[:n],
+        truncated=flags[n:],
+        infos=infos,
+        info_fields=list(lay.fields),
+        final=lay.final.copy() if copy else lay.final,
+        final_observations=final_obs,
+        final_infos=final_infos,
+        header=dict(lay.header),
+    )
+
+
+#: What :func:`decode_arrays` returns: the layout, then observations ``(n, k)``, rewards ``(n,)``,
+#: flags ``(2 n,)`` (terminated, then truncated), infos ``(n, f)``, final observations ``(m, k)``
+#: and final infos ``(m, f)``.
+Arrays = tuple[
+    _Layout,
+    NDArray[np.float32],
+    NDArray[np.float64],
+    NDArray[np.bool_],
+    NDArray[np.float64],
+    NDArray[np.float32],
+    NDArray[np.float64],
+]
+
+
+def decode_arrays(buf: bytes, copy: bool) -> Arrays:
+    """:func:`decode_batch`'s arrays without the result object (the vector env's step).
+
+    Few numpy calls on purpose: right after a batch the client's caches are cold, and each
+    distinct call costs several microseconds (docs/benchmarks.md). ``layout.final`` is read-only
+    and shared by every response with the same header.
     """
     if len(buf) < 8:
         raise ProtocolError(f"batch response too short ({len(buf)} bytes)")
@@ -185,27 +245,29 @@ def decode_batch(buf: bytes, copy: bool = True) -> BatchResult:
         raise ProtocolError(f"batch response magic {magic!r}, expected {RESPONSE_MAGIC!r}")
     if 8 + hlen > len(buf):
         raise ProtocolError(f"batch header length {hlen} runs past the body ({len(buf)} bytes)")
-    lay = _layout(bytes(buf[8 : 8 + hlen]))
+    lay = _layout_of(bytes(buf[8 : 8 + hlen]))
     n, k, f, m = lay.n, lay.k, len(lay.fields), int(lay.final.shape[0])
     if lay.total != len(buf):
         raise ProtocolError(f"batch response is {len(buf)} bytes, expected {lay.total} (n={n}, k={k}, f={f}, m={m})")
+    # The flags are bytes 0 or 1 (checked without numpy), so they are read as bools directly.
+    if bytes(buf[lay.flags : lay.flags + 2 * n]).strip(b"\x00\x01"):
+        raise ProtocolError("batch response flags must be 0 or 1")
+    src: Any = bytearray(buf) if copy else buf
 
-    def arr(dtype: np.dtype[np.generic], start: int, count: int) -> NDArray[Any]:
-        a = np.frombuffer(buf, dtype=dtype, count=count, offset=start)
-        if not _NATIVE:
-            return a.astype(dtype.newbyteorder("="))
-        return a.copy() if copy else a
+    def arr(shape: tuple[int, ...], dtype: np.dtype[Any], start: int) -> NDArray[Any]:
+        if _NATIVE:
+            view: NDArray[Any] = np.ndarray(shape, dtype, buffer=src, offset=start)
+            return view
+        count = int(np.prod(shape))
+        a: NDArray[Any] = np.frombuffer(src, dtype=dtype, count=count, offset=start)
+        return a.astype(dtype.newbyteorder("=")).reshape(shape)
 
-    flags = np.frombuffer(buf, dtype=np.uint8, count=2 * n, offset=lay.flags) != 0
-    return BatchResult(
-        observations=arr(_F4, lay.obs, n * k).reshape(n, k),
-        rewards=arr(_F8, lay.rewards, n),
-        terminated=flags[:n],
-        truncated=flags[n:],
-        infos=arr(_F8, lay.infos, n * f).reshape(n, f),
-        info_fields=list(lay.fields),
-        final=lay.final.copy() if copy else lay.final,
-        final_observations=arr(_F4, lay.final_obs, m * k).reshape(m, k),
-        final_infos=arr(_F8, lay.final_infos, m * f).reshape(m, f),
-        header=dict(lay.header),
+    return (
+        lay,
+        arr((n, k), _F4, lay.obs),
+        arr((n,), _F8, lay.rewards),
+        np.ndarray((2 * n,), np.bool_, buffer=src, offset=lay.flags),
+        arr((n, f), _F8, lay.infos),
+        arr((m, k), _F4, lay.final_obs) if m else lay.no_final_obs,
+        arr((m, f), _F8, lay.final_infos) if m else lay.no_final_infos,
     )

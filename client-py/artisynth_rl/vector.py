@@ -20,6 +20,7 @@ episode.
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -32,7 +33,7 @@ from numpy.typing import NDArray
 
 from ._http import BATCH, HttpClient, json_dumps
 from .base import default_url
-from .codec import BatchResult, decode_batch, step_prefix
+from .codec import Arrays, decode_arrays, step_prefix
 from .errors import ArtiSynthError, NotFoundError, ProtocolError, ServerUnavailableError
 from .spaces import box_from_spec, symmetric_box, to_excitation
 
@@ -48,13 +49,33 @@ _BOOL_FIELDS = frozenset({"success", "diverged", "terminated", "truncated"})
 _INT_FIELDS = frozenset({"step", "clipped"})
 
 
-def _typed(name: str, column: NDArray[np.float64]) -> NDArray[Any]:
-    """An info column in the type the JSON info has (bool, int or float)."""
-    if name in _BOOL_FIELDS:
-        return np.asarray(column != 0.0, dtype=np.bool_)
-    if name in _INT_FIELDS:
-        return column.astype(np.int64)
-    return column
+def _columns(fields: Sequence[str], infos: NDArray[np.float64]) -> dict[str, NDArray[Any]]:
+    """The ``(n, f)`` info rows as columns ``name -> (n,)`` in the type the JSON info has (bool,
+    int or float; the float ones are views of ``infos``).
+
+    Right after a batch the client's caches are cold and each distinct numpy call costs several
+    microseconds, so the columns come from one transpose and only the bool and int ones are cast
+    (both casts one code path; a cast to bool is ``column != 0``).
+    """
+    columns = dict(zip(fields, infos.T, strict=True))
+    bools, ints = _casts(tuple(fields))
+    for name in bools:
+        columns[name] = columns[name].astype(np.bool_)
+    for name in ints:
+        columns[name] = columns[name].astype(np.int64)
+    return columns
+
+
+@functools.lru_cache(maxsize=64)
+def _casts(fields: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The bool and the int fields among ``fields``."""
+    return tuple(f for f in fields if f in _BOOL_FIELDS), tuple(f for f in fields if f in _INT_FIELDS)
+
+
+@functools.lru_cache(maxsize=64)
+def _mask_key(name: str) -> str:
+    """Gymnasium's name for the mask of info key ``name``."""
+    return "_" + name
 
 
 @dataclass
@@ -209,6 +230,8 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         self._obs_dim = int(np.prod(self.single_observation_space.shape))
         self._act_shape = (n, *self.single_action_space.shape)
         self._last_obs: Obs = np.zeros((n, self._obs_dim), dtype=np.float32)
+        #: All true, copied for the masks of a step's info keys.
+        self._everyone = np.ones(n, dtype=bool)
         for shard in self._shards:
             shard.step_head = self._frame_step(shard)
 
@@ -318,15 +341,16 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
     def step_async(self, actions: Act) -> None:
         """Send the step requests (to every server) without waiting for the answers."""
         self._check_idle()
-        a = np.asarray(actions, dtype=np.float32)
+        a = np.asarray(actions, dtype=_F4)
         if a.shape != self._act_shape:
             raise ValueError(f"actions have shape {a.shape}, expected {self._act_shape} (num_envs, action size)")
         if self.symmetric_actions:
-            a = to_excitation(a, self.excitation_space)
+            a = np.asarray(to_excitation(a, self.excitation_space), dtype=_F4)
         sent: list[_Shard] = []
+        one = len(self._shards) == 1
         try:
             for shard in self._shards:
-                rows = np.ascontiguousarray(a[shard.start : shard.stop], dtype=_F4).tobytes()
+                rows = (a if one else a[shard.start : shard.stop]).tobytes()  # float32, row-major
                 shard.client.send_parts("POST", (shard.step_head, rows))
                 sent.append(shard)
         except BaseException:
@@ -346,8 +370,9 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         if not self._waiting:
             raise RuntimeError("step_wait called without step_async")
         self._waiting = False
-        results: list[tuple[_Shard, BatchResult]] = []
+        results: list[tuple[_Shard, Arrays]] = []
         error: BaseException | None = None
+        one = len(self._shards) == 1
         for shard in self._shards:
             try:
                 resp = shard.client.receive()
@@ -355,7 +380,9 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
                     raise shard.client.error("POST", "/batch/step", resp)
                 if not resp.content_type.startswith(BATCH):
                     raise ProtocolError(f"POST /batch/step answered {resp.content_type!r}, expected {BATCH!r}")
-                results.append((shard, decode_batch(resp.body, copy=False)))
+                # One server: its decoded arrays are handed on as they are (views of one copy of
+                # the body); several: they are views of the body, copied into the vector's arrays.
+                results.append((shard, decode_arrays(resp.body, copy=one)))
             except ArtiSynthError as e:
                 error = error or e
         if error is not None:
@@ -372,7 +399,7 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         """Read the answers to :meth:`step_async` in Gymnasium's form."""
         b = self.step_wait_batch()
         n = self.num_envs
-        everyone = np.ones(n, dtype=bool)
+        everyone = self._everyone.copy()
         if b.final.size:
             ended = np.zeros(n, dtype=bool)
             ended[b.final] = True
@@ -384,7 +411,7 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         infos: dict[str, Any] = {}
         for name, col in b.infos.items():
             infos[name] = col
-            infos["_" + name] = everyone if name in self._reset_keys else step_only
+            infos[_mask_key(name)] = everyone if name in self._reset_keys else step_only
         if b.final.size:
             final_obs = np.full(n, None, dtype=object)
             for j, i in enumerate(b.final):
@@ -438,64 +465,64 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
         return f"<{type(self).__name__} num_envs={self.num_envs} model={self.model!r} servers={self.base_urls}>"
 
 
-def _concat(results: list[tuple[_Shard, BatchResult]], n: int, k: int) -> StepBatch:
+def _concat(results: list[tuple[_Shard, Arrays]], n: int, k: int) -> StepBatch:
     """Put the per-server results together in vector order, as typed info columns."""
-    if len(results) == 1:  # the decoded arrays are views of the response: copy what is handed on
-        r = results[0][1]
-        fields = r.info_fields
-        infos_arr = r.infos.copy()
-        infos = {f: _typed(f, infos_arr[:, j]) for j, f in enumerate(fields)}
-        if r.final.size:
-            step_arr = infos_arr.copy()
-            step_arr[r.final] = r.final_infos
-            step_infos = {f: _typed(f, step_arr[:, j]) for j, f in enumerate(fields)}
+    if len(results) == 1:  # decoded with copy=True: the arrays are the vector's own
+        lay, obs, rewards, flags, rows, final_obs, final_infos = results[0][1]
+        obs.flags.writeable = False  # also the vector's last observations (StepBatch's contract)
+        infos = _columns(lay.fields, rows)
+        if lay.final.size:
+            step_arr = rows.copy()
+            step_arr[lay.final] = final_infos
+            step_infos = _columns(lay.fields, step_arr)
         else:  # no episode ended: the transitions' infos are the rows' infos
             step_infos = dict(infos)
         return StepBatch(
-            observations=r.observations,
-            rewards=r.rewards.copy(),
-            terminated=r.terminated,
-            truncated=r.truncated,
+            observations=obs,
+            rewards=rewards,
+            terminated=flags[:n],
+            truncated=flags[n:],
             infos=infos,
             step_infos=step_infos,
-            final=r.final,
-            final_observations=r.final_observations.copy(),
+            final=lay.final.copy() if lay.final.size else lay.final,
+            final_observations=final_obs,
         )
-    fields = results[0][1].info_fields
-    for _, r in results[1:]:
-        if r.info_fields != fields:
-            raise ProtocolError(f"servers report different info fields: {fields} and {r.info_fields}")
+    fields = results[0][1][0].fields
+    for _, (lay, *_rest) in results[1:]:
+        if lay.fields != fields:
+            raise ProtocolError(f"servers report different info fields: {list(fields)} and {list(lay.fields)}")
     obs = np.empty((n, k), dtype=np.float32)
     rewards = np.empty(n, dtype=np.float64)
     terminated = np.empty(n, dtype=bool)
     truncated = np.empty(n, dtype=bool)
     infos_arr = np.empty((n, len(fields)), dtype=np.float64)
     finals: list[NDArray[np.intp]] = []
-    final_obs: list[Obs] = []
-    for shard, r in results:
+    final_obs_parts: list[Obs] = []
+    for shard, (lay, s_obs, s_rewards, s_flags, s_infos, s_final_obs, _) in results:
         sl = slice(shard.start, shard.stop)
-        obs[sl] = r.observations
-        rewards[sl] = r.rewards
-        terminated[sl] = r.terminated
-        truncated[sl] = r.truncated
-        infos_arr[sl] = r.infos
-        if r.final.size:
-            finals.append(r.final + shard.start)
-            final_obs.append(r.final_observations)
+        m = shard.stop - shard.start
+        obs[sl] = s_obs
+        rewards[sl] = s_rewards
+        terminated[sl] = s_flags[:m]
+        truncated[sl] = s_flags[m:]
+        infos_arr[sl] = s_infos
+        if lay.final.size:
+            finals.append(lay.final + shard.start)
+            final_obs_parts.append(s_final_obs)
     step_arr = infos_arr.copy()
     final = np.concatenate(finals) if finals else np.zeros(0, dtype=np.intp)
-    for shard, r in results:
-        if r.final.size:
-            step_arr[r.final + shard.start] = r.final_infos
+    for shard, (lay, *_rest, s_final_infos) in results:
+        if lay.final.size:
+            step_arr[lay.final + shard.start] = s_final_infos
     return StepBatch(
         observations=obs,
         rewards=rewards,
         terminated=terminated,
         truncated=truncated,
-        infos={f: _typed(f, infos_arr[:, j]) for j, f in enumerate(fields)},
-        step_infos={f: _typed(f, step_arr[:, j]) for j, f in enumerate(fields)},
+        infos=_columns(fields, infos_arr),
+        step_infos=_columns(fields, step_arr),
         final=final,
-        final_observations=np.concatenate(final_obs) if final_obs else np.zeros((0, k), dtype=np.float32),
+        final_observations=np.concatenate(final_obs_parts) if final_obs_parts else np.zeros((0, k), dtype=np.float32),
     )
 
 

@@ -150,3 +150,22 @@ def test_malformed_responses_raise_protocol_error() -> None:
     )
     with pytest.raises(ProtocolError, match="out of range"):
         decode_batch(wrong_final)
+
+
+@pytest.mark.parametrize("copy", [True, False])
+def test_flags_are_bools_and_other_bytes_are_refused(copy: bool) -> None:
+    """The flags are read as bools directly, so a flag byte other than 0 or 1 is an error."""
+    f = len(INFO_FIELDS)
+    term, trunc = np.array([True, False, True]), np.array([False, False, True])
+    body = make_response(np.zeros((3, 2), np.float32), np.zeros(3), term, trunc, np.zeros((3, f)), [],
+                         np.zeros((0, 2), np.float32), np.zeros((0, f)))  # fmt: skip
+    r = decode_batch(body, copy=copy)
+    assert r.terminated.dtype == np.bool_ and r.terminated.tolist() == term.tolist()
+    assert r.truncated.tolist() == trunc.tolist()
+    assert r.observations.flags.writeable == copy and r.terminated.flags.writeable == copy
+    flags_at = body.index(b"\x01\x00\x01\x00\x00\x01")
+    for byte in (2, 255):
+        bad = bytearray(body)
+        bad[flags_at + 4] = byte
+        with pytest.raises(ProtocolError, match="flags"):
+            decode_batch(bytes(bad), copy=copy)

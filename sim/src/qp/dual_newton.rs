@@ -11,6 +11,9 @@ use crate::linalg::{axpy, cholesky_solve, dot};
 /// Most dual Newton iterations of [`LowRankHessian::solve`] before handing over to pivoting.
 const MAX_DUAL_NEWTON: usize = 100;
 
+/// Kinks of the line search sorted at a time ([`LowRankHessian::ray_maximizer`]).
+const SWEEP_CHUNK: usize = 32;
+
 /// Workspaces of the dual Newton method.
 #[derive(Debug, Clone, Default)]
 pub(super) struct DualWork {
@@ -70,6 +73,7 @@ impl LowRankHessian {
     /// Evaluate the dual function at `lam`: `a = clamp(-(g + Bᵀλ) / d)`, its partition `st`,
     /// `grad = B a - λ`; returns `φ(λ) = Σ ½ dⱼ aⱼ² + (gⱼ + bⱼᵀλ) aⱼ - ½ ‖λ‖²`.
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     fn dual_eval(
         &mut self,
         lam: &[f64],
@@ -121,6 +125,7 @@ impl LowRankHessian {
     /// decreasing, with a kink where some `aⱼ(t)` reaches or leaves a bound; sweep the kinks in
     /// order until the derivative changes sign. `self.dual.u` must hold `Bᵀλ`. Returns `t` and
     /// whether no kink lies in `(0, 1)` (then `λ + Δ` stays in the current piece).
+    #[inline(always)]
     fn ray_maximizer(
         &mut self,
         lam: &[f64],
@@ -202,13 +207,25 @@ impl LowRankHessian {
             // The maximizer is at most 1: kinks beyond do not matter.
             events.retain(|e| e.t < 1.0);
         }
-        events.sort_unstable_by(|a, b| a.t.total_cmp(&b.t));
-        for e in events.iter() {
-            if alpha - beta * e.t <= 0.0 {
-                break;
+        // Sweep the kinks in order of t, sorting them a chunk at a time (the smallest first):
+        // the sweep usually stops after a few dozen of a hundred or more.
+        let by_t = |a: &RayEvent, b: &RayEvent| a.t.total_cmp(&b.t);
+        let mut start = 0;
+        'sweep: while start < events.len() {
+            let rest = &mut events[start..];
+            let k = SWEEP_CHUNK.min(rest.len());
+            if k < rest.len() {
+                rest.select_nth_unstable_by(k - 1, by_t);
             }
-            alpha += e.alpha;
-            beta = (beta + e.beta).max(dd);
+            rest[..k].sort_unstable_by(by_t);
+            for e in rest[..k].iter() {
+                if alpha - beta * e.t <= 0.0 {
+                    break 'sweep;
+                }
+                alpha += e.alpha;
+                beta = (beta + e.beta).max(dd);
+            }
+            start += k;
         }
         self.dual.v = v;
         self.dual.events = events;
@@ -220,13 +237,46 @@ impl LowRankHessian {
         (t, stays)
     }
 
+    /// [`Self::dual_newton_inline`], built for AVX where the CPU has it (its sums are written
+    /// with fixed accumulators and never fused, so both builds give the same bits).
+    fn dual_newton(
+        &mut self,
+        g: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+        warm_start: Option<&[VarState]>,
+        budget: usize,
+    ) -> DualResult {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU supports AVX (checked just above).
+            return unsafe { self.dual_newton_avx(g, lo, hi, warm_start, budget) };
+        }
+        self.dual_newton_inline(g, lo, hi, warm_start, budget)
+    }
+
+    /// [`Self::dual_newton`] built for AVX.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    unsafe fn dual_newton_avx(
+        &mut self,
+        g: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+        warm_start: Option<&[VarState]>,
+        budget: usize,
+    ) -> DualResult {
+        self.dual_newton_inline(g, lo, hi, warm_start, budget)
+    }
+
     /// Dual semismooth Newton with exact line search on the strongly concave, piecewise
     /// quadratic dual `φ(λ)`; its generalized Hessian on the free set `F` is `-(I + B_F D_F⁻¹
     /// B_Fᵀ)`. Starts from the better (higher `φ`) of `λ = 0` and the maximizer of the warm
     /// partition's piece (cold: all variables free). Stops when the Newton step stays in its
     /// piece (then it solved that piece's equations, so `λ` is optimal), the gradient vanishes,
     /// or the budget or line search gives out.
-    fn dual_newton(
+    #[inline(always)]
+    fn dual_newton_inline(
         &mut self,
         g: &[f64],
         lo: &[f64],
@@ -282,7 +332,7 @@ impl LowRankHessian {
             }
             self.vk = xg;
             iterations += 1;
-            if self.factor_capacitance(&free) {
+            if self.factor_dual(&free) {
                 cholesky_solve(&self.s, m, &mut trial);
                 let st_guess = st_t.clone();
                 let phi_t = self.dual_eval(&trial, g, lo, hi, &mut a_t, &mut st_t, &mut grad_t);
@@ -318,7 +368,7 @@ impl LowRankHessian {
             free.clear();
             free.extend((0..n).filter(|&j| st[j] == VarState::Free));
             iterations += 1;
-            if !self.factor_capacitance(&free) {
+            if !self.factor_dual(&free) {
                 break;
             }
             delta.copy_from_slice(&grad);
@@ -364,6 +414,7 @@ impl LowRankHessian {
 
     /// Exact re-evaluation of `a(λ)` at the final `λ` (the iteration updates `Bᵀλ` and `B a`
     /// incrementally).
+    #[inline(always)]
     fn dual_finish(
         &mut self,
         lam: Vec<f64>,
@@ -389,6 +440,7 @@ impl LowRankHessian {
     /// `self.dual.u_t`) and `B a_t = B a + Σ_changed bⱼ (a_tⱼ - aⱼ)`, so only the variables that
     /// move cost `O(m)`.
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     fn dual_step_eval(
         &mut self,
         lam_t: &[f64],
@@ -507,6 +559,29 @@ mod tests {
         }
         // A good fraction of the variables at each bound.
         assert!(totals.0 >= 12 * 40 && totals.1 >= 12 * 40, "{totals:?}");
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx_build_of_the_dual_newton_method_is_bit_identical_to_the_portable_one() {
+        if !std::arch::is_x86_feature_detected!("avx") {
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(29);
+        for _ in 0..6 {
+            let p = fdat_problem(&mut rng);
+            let (g, lo, hi) = (p.g.as_slice(), p.lo.as_slice(), p.hi.as_slice());
+            let mut portable =
+                LowRankHessian::new(&p.d, &p.a, LowRankWeight::Scalar(p.w)).expect("valid");
+            let mut avx = portable.clone();
+            let a = portable.dual_newton_inline(g, lo, hi, None, MAX_DUAL_NEWTON);
+            // SAFETY: the CPU has AVX (checked above).
+            let b = unsafe { avx.dual_newton_avx(g, lo, hi, None, MAX_DUAL_NEWTON) };
+            assert!(a.iterations > 1);
+            assert_eq!((a.state, a.iterations), (b.state, b.iterations));
+            let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a.x), bits(&b.x));
+        }
     }
 
     #[test]

@@ -43,9 +43,18 @@ pub struct LowRankHessian {
     pub(super) vm: Vec<f64>,
     /// Diagonal of `H`.
     pub(super) diag: Vec<f64>,
-    /// The free set whose `C` is in `c` and whose capacitance factor is in `s`, if they are
-    /// (a dual Newton iteration whose partition did not change asks for the same factor again).
+    /// The free set whose capacitance factor is in `s`, if it is (a dual Newton iteration whose
+    /// partition did not change asks for the same factor again).
     pub(super) factored: Option<Vec<usize>>,
+    /// Whether `c` holds the gathered `C` of the free set in `factored` ([`Self::factor_dual`]
+    /// factors without gathering it).
+    pub(super) gathered: bool,
+    /// The capacitance matrix `I + Σ_{j ∈ F} bⱼ bⱼᵀ / dⱼ` (lower triangle, column-major, as `s`)
+    /// of the free set `sum_set`, unfactored: [`Self::factor_dual`] brings it to the next free
+    /// set by the muscles that joined or left it.
+    pub(super) sum: Vec<f64>,
+    /// The ascending free set whose matrix is in `sum`, if it is.
+    pub(super) sum_set: Option<Vec<usize>>,
     /// Dual Newton workspaces.
     pub(super) dual: DualWork,
 }
@@ -75,13 +84,15 @@ impl LowRankHessian {
                 got: a.ncols(),
             });
         }
-        if let Some(index) = d.as_slice().iter().position(|v| !v.is_finite()) {
+        if !all_finite(d.as_slice()) {
+            let index = d.iter().position(|v| !v.is_finite()).unwrap_or(0);
             return Err(QpError::NonFinite { what: "d", index });
         }
         if d.iter().any(|&v| v <= 0.0) {
             return Err(QpError::NotPositiveDefinite);
         }
-        if let Some(index) = a.as_slice().iter().position(|v| !v.is_finite()) {
+        if !all_finite(a.as_slice()) {
+            let index = a.iter().position(|v| !v.is_finite()).unwrap_or(0);
             return Err(QpError::NonFinite { what: "A", index });
         }
         let mut sqrt_w = std::mem::take(&mut self.vm);
@@ -119,6 +130,8 @@ impl LowRankHessian {
         self.n = n;
         self.m = m;
         self.factored = None;
+        self.gathered = false;
+        self.sum_set = None;
         self.d.clear();
         self.d.extend(d.iter());
         self.inv_d.clear();
@@ -160,10 +173,17 @@ impl LowRankHessian {
     /// Gather `C = Bᵀ[F, :] D_F^{-1/2}` for the index list `free` and factor the capacitance
     /// matrix `I + Cᵀ C` (`m × m`) into `self.s`.
     pub(super) fn factor_capacitance(&mut self, free: &[usize]) -> bool {
-        if self.factored.as_deref() == Some(free) {
+        if self.gathered && self.factored.as_deref() == Some(free) {
             return true;
         }
-        let mut factored = self.factored.take().unwrap_or_default();
+        self.gather_capacitance(free);
+        self.factor_s(free, true)
+    }
+
+    /// Gather `C = Bᵀ[F, :] D_F^{-1/2}` for the index list `free` into `self.c` and put the
+    /// capacitance matrix `I + Cᵀ C` (`m × m`, its lower triangle column-major) into `self.s`, unfactored.
+    #[inline(always)]
+    fn gather_capacitance(&mut self, free: &[usize]) {
         let (m, n, k) = (self.m, self.n, free.len());
         self.c.clear();
         self.c.resize(m * k, 0.0);
@@ -183,13 +203,67 @@ impl LowRankHessian {
                 self.s[q * m + p] = dot(cp, cq) + if p == q { 1.0 } else { 0.0 };
             }
         }
-        let ok = cholesky_in_place(&mut self.s, m);
+    }
+
+    /// Factor the capacitance matrix in `self.s` (of the free set `free`) in place and record
+    /// it as factored; `gathered`: whether `self.c` holds that free set's `C`.
+    #[inline(always)]
+    fn factor_s(&mut self, free: &[usize], gathered: bool) -> bool {
+        let mut factored = self.factored.take().unwrap_or_default();
+        self.gathered = false;
+        let ok = cholesky_in_place(&mut self.s, self.m);
         if ok {
             factored.clear();
             factored.extend_from_slice(free);
             self.factored = Some(factored);
+            self.gathered = gathered;
         }
         ok
+    }
+
+    /// Factor the capacitance matrix `I + Σ_{j ∈ F} bⱼ bⱼᵀ / dⱼ` (`I + CᵀC`) of the ascending
+    /// free set `free` into `self.s`, as the dual Newton method needs it. The unfactored matrix
+    /// is kept in `self.sum`: when the free set differs from the last one by fewer muscles than
+    /// it has (counting a muscle that left twice, since taking its term out again is the less
+    /// exact update), the matrix is brought up to date by those muscles' rank-one terms (each
+    /// `m (m + 1) / 2` multiply-adds, one muscle's share of the sum afresh), otherwise it is
+    /// gathered and summed afresh ([`Self::gather_capacitance`]). The later iterations of a
+    /// solve change the free set by a few muscles, so they cost little.
+    #[inline(always)]
+    pub(super) fn factor_dual(&mut self, free: &[usize]) -> bool {
+        if self.factored.as_deref() == Some(free) {
+            return true;
+        }
+        let m = self.m;
+        let mut set = self.sum_set.take().unwrap_or_default();
+        let (mut joined, mut left) = (0, usize::MAX / 4);
+        if self.sum.len() == m * m && !set.is_empty() {
+            left = 0;
+            merge_walk(
+                &set,
+                free,
+                |_, old| if old { left += 1 } else { joined += 1 },
+            );
+        }
+        let gathered = if joined + 2 * left < free.len() {
+            let (b, inv_d, sum) = (&self.b, &self.inv_d, &mut self.sum);
+            merge_walk(&set, free, |j, old| {
+                let w = if old { -inv_d[j] } else { inv_d[j] };
+                add_outer(sum, m, w, &b[j * m..(j + 1) * m]);
+            });
+            self.s.clear();
+            self.s.extend_from_slice(&self.sum);
+            false
+        } else {
+            self.gather_capacitance(free);
+            self.sum.clear();
+            self.sum.extend_from_slice(&self.s);
+            true
+        };
+        set.clear();
+        set.extend_from_slice(free);
+        self.sum_set = Some(set);
+        self.factor_s(free, gathered)
     }
 
     /// Woodbury solve of `H_FF y = rhs` with the capacitance factor already in `self.s`:
@@ -209,6 +283,52 @@ impl LowRankHessian {
         }
         for (o, &j) in out.iter_mut().zip(free) {
             *o *= self.inv_sqrt_d[j];
+        }
+    }
+}
+
+/// Whether every entry of `x` is finite (one pass without an early exit, so that it vectorizes;
+/// the caller looks for the first bad entry only when there is one).
+fn all_finite(x: &[f64]) -> bool {
+    x.iter().fold(true, |ok, v| ok & v.is_finite())
+}
+
+/// Call `f(j, true)` for each `j` of the ascending list `old` not in the ascending list `new`,
+/// and `f(j, false)` for each of `new` not in `old`, in ascending order of `j`.
+#[inline(always)]
+fn merge_walk(old: &[usize], new: &[usize], mut f: impl FnMut(usize, bool)) {
+    let (mut i, mut k) = (0, 0);
+    while i < old.len() || k < new.len() {
+        match (old.get(i), new.get(k)) {
+            (Some(&a), Some(&b)) if a == b => {
+                i += 1;
+                k += 1;
+            }
+            (Some(&a), Some(&b)) if a < b => {
+                f(a, true);
+                i += 1;
+            }
+            (Some(&a), None) => {
+                f(a, true);
+                i += 1;
+            }
+            (_, Some(&b)) => {
+                f(b, false);
+                k += 1;
+            }
+            (None, None) => unreachable!("the loop runs while one list has entries"),
+        }
+    }
+}
+
+/// `s += w x xᵀ` on the lower triangle of the column-major `m × m` matrix `s` (entry `(p, q)`,
+/// `p ≥ q`, at `q m + p`, the layout of [`cholesky_in_place`]).
+#[inline(always)]
+fn add_outer(s: &mut [f64], m: usize, w: f64, x: &[f64]) {
+    for (q, &xq) in x.iter().enumerate() {
+        let f = w * xq;
+        if f != 0.0 {
+            axpy(f, &x[q..], &mut s[q * m + q..(q + 1) * m]);
         }
     }
 }
@@ -242,6 +362,7 @@ impl BoxQpHessian for LowRankHessian {
         if k <= m {
             // Direct: H_FF = D_F + B_Fᵀ B_F, k × k.
             self.factored = None;
+            self.gathered = false;
             self.s.clear();
             self.s.resize(k * k, 0.0);
             for (cj, &j) in free.iter().enumerate() {
@@ -476,6 +597,49 @@ mod tests {
             .expect("solvable");
             assert_eq!(a, b);
         }
+    }
+
+    #[test]
+    fn capacitance_brought_up_to_date_matches_one_summed_afresh() {
+        // A sequence of free sets as a dual Newton solve makes them (all free, most leave, some
+        // join, a few change): the kept capacitance matrix, updated by the changes or summed
+        // afresh as `factor_dual` chooses, gives the factor of the matrix summed afresh.
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let (m, n) = (15, 210);
+        let a = fdat_matrix(&mut rng, m, n);
+        let d = DVector::from_fn(n, |_, _| rng.random_range(0.5..2.0));
+        let mut kept = LowRankHessian::new(&d, &a, LowRankWeight::Scalar(40.0)).expect("valid");
+        let mut free: Vec<usize> = (0..n).collect();
+        let mut updated = 0;
+        for step in 0..12 {
+            let was = kept.sum_set.clone();
+            assert!(kept.factor_dual(&free));
+            let mut fresh = kept.clone();
+            fresh.factored = None;
+            assert!(fresh.factor_capacitance(&free));
+            let scale = fresh.s.iter().fold(0.0_f64, |x, v| x.max(v.abs()));
+            for (p, q) in kept.s.iter().zip(&fresh.s) {
+                assert!((p - q).abs() <= 1e-12 * scale, "step {step}: {p} vs {q}");
+            }
+            if was.is_some() && !kept.gathered {
+                updated += 1;
+            }
+            // The next free set: all but a few muscles stay; early on many leave or join.
+            let change = if step < 2 { 0.6 } else { 0.05 };
+            let mut next: Vec<usize> = (0..n)
+                .filter(|j| free.contains(j) != rng.random_bool(change))
+                .collect();
+            if next.is_empty() {
+                next.push(0);
+            }
+            free = next;
+        }
+        assert!(updated >= 5, "only {updated} of 12 free sets were updates");
+        // The same free set again: the factor is reused as it is.
+        assert!(kept.factor_dual(&free));
+        let s = kept.s.clone();
+        assert!(kept.factor_dual(&free));
+        assert_eq!(kept.s, s);
     }
 
     proptest! {
