@@ -69,7 +69,8 @@ pub fn check_excitation(values: &[f64], expected: usize) -> Result<usize, StepEr
             got: values.len(),
         });
     }
-    if let Some(index) = values.iter().position(|e| !e.is_finite()) {
+    if !crate::linalg::all_finite(values) {
+        let index = values.iter().position(|e| !e.is_finite()).unwrap_or(0);
         return Err(StepError::NonFinite { index });
     }
     Ok(values.iter().filter(|e| !(0.0..=1.0).contains(*e)).count())
@@ -789,7 +790,7 @@ pub fn check_divergence(model: &Model, params: &SimParams, data: &Data) -> Optio
             return Some(Divergence::Distance);
         }
     }
-    if data.muscle_force.iter().any(|f| !f.is_finite()) {
+    if !crate::linalg::all_finite(&data.muscle_force) {
         return Some(Divergence::NonFinite);
     }
     None

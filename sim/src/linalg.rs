@@ -5,7 +5,8 @@
 //!   unknowns) linear systems of the implicit step;
 //! - [`cholesky_in_place`], [`cholesky_solve`]: Cholesky (column-major, lower triangle) for the
 //!   positive definite systems of [`crate::qp`];
-//! - [`dot`], [`axpy`]: the vector kernels of [`crate::qp`], with a fixed summation order.
+//! - [`dot`], [`axpy`]: the vector kernels of [`crate::qp`], with a fixed summation order;
+//! - [`all_finite`]: a finiteness check that vectorizes (for the checks of every step and QP).
 
 use crate::avx::avx_dispatch;
 
@@ -391,6 +392,13 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
         .map(|(x, y)| x * y)
         .sum();
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// Whether every entry of `x` is finite: one pass without an early exit, so that it vectorizes
+/// (a caller that needs the first bad entry looks for it only when there is one).
+#[inline]
+pub fn all_finite(x: &[f64]) -> bool {
+    x.iter().fold(true, |ok, v| ok & v.is_finite())
 }
 
 /// `y += alpha x`.

@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, DVector};
 
 use super::dual_newton::DualWork;
 use super::{BoxQpHessian, QpError, QpOptions, QpSolution, VarState};
-use crate::linalg::{axpy, cholesky_in_place, cholesky_solve, dot};
+use crate::linalg::{all_finite, axpy, cholesky_in_place, cholesky_solve, dot};
 
 /// The weight `W` of a [`LowRankHessian`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -285,12 +285,6 @@ impl LowRankHessian {
             *o *= self.inv_sqrt_d[j];
         }
     }
-}
-
-/// Whether every entry of `x` is finite (one pass without an early exit, so that it vectorizes;
-/// the caller looks for the first bad entry only when there is one).
-fn all_finite(x: &[f64]) -> bool {
-    x.iter().fold(true, |ok, v| ok & v.is_finite())
 }
 
 /// Call `f(j, true)` for each `j` of the ascending list `old` not in the ascending list `new`,
