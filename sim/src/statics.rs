@@ -113,6 +113,9 @@ struct MomentArms<'a> {
     above: &'a [Vec<usize>],
     /// Per spring, `com(body k) - joint` for each k of `above[s]`, in that order.
     arms: Vec<Vec<Vector3<f64>>>,
+    /// Per dynamic body k, the springs `s` it is above, ascending, with the place of k in
+    /// `above[s]` (so `arms[s][i]` is its arm).
+    below: Vec<Vec<(usize, usize)>>,
 }
 
 impl<'a> MomentArms<'a> {
@@ -126,7 +129,13 @@ impl<'a> MomentArms<'a> {
                     .collect()
             })
             .collect();
-        Self { above, arms }
+        let mut below = vec![Vec::new(); model.num_dynamic()];
+        for (s, ks) in above.iter().enumerate() {
+            for (i, &k) in ks.iter().enumerate() {
+                below[k].push((s, i));
+            }
+        }
+        Self { above, arms, below }
     }
 
     /// The joint moments of `q` into `out` (`[3 * springs]`).
@@ -144,6 +153,30 @@ impl<'a> MomentArms<'a> {
                 m += arm.cross(&f) + t;
             }
             o.copy_from_slice(m.as_slice());
+        }
+    }
+
+    /// [`Self::moments`] of a `q` that is zero outside the dynamic bodies in `mask` (bit k for
+    /// body k), body by body over those only. The same bits: each spring's sum takes the same
+    /// terms in the same order (bodies ascending, as in `above`) less the zero ones, and a sum
+    /// that starts at +0 is never -0, so adding a zero (of either sign) leaves it as it is.
+    fn moments_of(&self, q: &[f64], mask: u64, out: &mut [f64]) {
+        out.fill(0.0);
+        let mut bits = mask;
+        while bits != 0 {
+            let k = bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            let Some(springs) = self.below.get(k) else {
+                break;
+            };
+            let f = Vector3::new(q[6 * k], q[6 * k + 1], q[6 * k + 2]);
+            let t = Vector3::new(q[6 * k + 3], q[6 * k + 4], q[6 * k + 5]);
+            for &(s, i) in springs {
+                let term = self.arms[s][i].cross(&f) + t;
+                for (o, v) in out[3 * s..3 * s + 3].iter_mut().zip(term.iter()) {
+                    *o += v;
+                }
+            }
         }
     }
 }
@@ -224,8 +257,16 @@ pub fn moment_balance_with(
         q0.iter_mut()
             .zip(row)
             .for_each(|(q, j)| *q -= passive[m] * j);
-        qa.iter_mut().zip(row).for_each(|(q, j)| *q = -gain[m] * j);
-        arms.moments(&qa, g.column_mut(m).as_mut_slice());
+        // The row is zero outside the bodies the muscle's path touches (`Data::touched`): only
+        // those blocks of `qa` are set and read (the others keep an earlier muscle's values).
+        let touched = data.touched[m];
+        for k in 0..model.num_dynamic() {
+            if touched & (1 << k) != 0 {
+                let (q, j) = (&mut qa[6 * k..6 * k + 6], &row[6 * k..6 * k + 6]);
+                q.iter_mut().zip(j).for_each(|(q, j)| *q = -gain[m] * j);
+            }
+        }
+        arms.moments_of(&qa, touched, g.column_mut(m).as_mut_slice());
     }
     let mut m0 = DVector::zeros(3 * ns);
     arms.moments(&q0, m0.as_mut_slice());
