@@ -84,15 +84,22 @@ impl LowRankHessian {
                 got: a.ncols(),
             });
         }
-        if !all_finite(d.as_slice()) {
-            let index = d.iter().position(|v| !v.is_finite()).unwrap_or(0);
+        // Slices, not nalgebra's iterators: these loops run once per solve (a reset, an FDAT
+        // step) and vectorize as slices.
+        let ds = d.as_slice();
+        if !all_finite(ds) {
+            let index = ds.iter().position(|v| !v.is_finite()).unwrap_or(0);
             return Err(QpError::NonFinite { what: "d", index });
         }
-        if d.iter().any(|&v| v <= 0.0) {
+        if ds.iter().any(|&v| v <= 0.0) {
             return Err(QpError::NotPositiveDefinite);
         }
         if !all_finite(a.as_slice()) {
-            let index = a.iter().position(|v| !v.is_finite()).unwrap_or(0);
+            let index = a
+                .as_slice()
+                .iter()
+                .position(|v| !v.is_finite())
+                .unwrap_or(0);
             return Err(QpError::NonFinite { what: "A", index });
         }
         let mut sqrt_w = std::mem::take(&mut self.vm);
@@ -121,10 +128,10 @@ impl LowRankHessian {
                 if let Some(index) = v.as_slice().iter().position(|x| !x.is_finite()) {
                     return Err(QpError::NonFinite { what: "W", index });
                 }
-                if v.iter().any(|&x| x < 0.0) {
+                if v.as_slice().iter().any(|&x| x < 0.0) {
                     return Err(QpError::NotPositiveDefinite);
                 }
-                sqrt_w.extend(v.iter().map(|x| x.sqrt()));
+                sqrt_w.extend(v.as_slice().iter().map(|x| x.sqrt()));
             }
         }
         self.n = n;
@@ -133,24 +140,26 @@ impl LowRankHessian {
         self.gathered = false;
         self.sum_set = None;
         self.d.clear();
-        self.d.extend(d.iter());
+        self.d.extend_from_slice(ds);
         self.inv_d.clear();
-        self.inv_d.extend(d.iter().map(|v| 1.0 / v));
+        self.inv_d.extend(ds.iter().map(|v| 1.0 / v));
         self.inv_sqrt_d.clear();
-        self.inv_sqrt_d.extend(d.iter().map(|v| 1.0 / v.sqrt()));
+        self.inv_sqrt_d.extend(ds.iter().map(|v| 1.0 / v.sqrt()));
         self.b.clear();
         self.b.extend_from_slice(a.as_slice());
         self.bt.clear();
         self.bt.resize(m * n, 0.0);
         self.diag.clear();
         if m > 0 {
-            for (j, col) in self.b.chunks_exact_mut(m).enumerate() {
+            for (col, &dj) in self.b.chunks_exact_mut(m).zip(&self.d) {
                 for (v, &sw) in col.iter_mut().zip(&sqrt_w) {
                     *v *= sw;
                 }
-                self.diag.push(self.d[j] + dot(col, col));
-                for (i, &v) in col.iter().enumerate() {
-                    self.bt[i * n + j] = v;
+                self.diag.push(dj + dot(col, col));
+            }
+            for (i, row) in self.bt.chunks_exact_mut(n).enumerate() {
+                for (x, col) in row.iter_mut().zip(self.b.chunks_exact(m)) {
+                    *x = col[i];
                 }
             }
         } else {
