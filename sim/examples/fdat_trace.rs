@@ -1,4 +1,7 @@
 //! FDAT on one seeded target: per-step distance, L1 angular velocity and excitation totals.
+//!
+//! `cargo run --release -p artisynth-sim --example fdat_trace -- [SEED [TAU [W_R [W_D [FORCE_SCALE]]]]]`
+//! (defaults: seed 1, the environment's FDAT settings, force scale 1).
 use sim::env::{Env, EnvConfig};
 fn main() {
     let arg = |i: usize| std::env::args().nth(i).and_then(|s| s.parse::<f64>().ok());

@@ -1,4 +1,7 @@
 //! Release the spine from the reference pose with zero excitation and print its posture.
+//!
+//! `cargo run --release -p artisynth-sim --example settle -- [MODEL [EXCITATION]]` (defaults:
+//! `lumbar-spine`, 0: every muscle held at that excitation).
 use sim::{Data, SimParams};
 fn main() {
     let name = std::env::args()
