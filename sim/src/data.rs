@@ -77,10 +77,12 @@ pub struct Data {
     /// The muscles' scales for the force functions (from the model's constants).
     pub(crate) muscle_scales: crate::muscle::MuscleScales,
 
-    /// Scratch: system matrix, factored in place by `step` (`[nv * nv]`).
+    /// Scratch: FDAT's copy of the system, `[nv * nv]`, factored in place by its linearization
+    /// (`fdat::linearize`); a step does not touch it.
     pub(crate) system: Vec<f64>,
-    /// Scratch: the system copied with rows padded to a multiple of four and factored in place,
-    /// `[nv * padded_stride(nv)]` (padding columns stay zero).
+    /// Scratch: the step's system matrix, assembled with rows padded to a multiple of four
+    /// (`integrator::system_stride`) and factored in place, `[nv * padded_stride(nv)]`
+    /// (padding columns zero).
     pub(crate) system_padded: Vec<f64>,
     /// Scratch: the pivot rows of the padded factorization, `[2 padded_stride(nv)]`.
     pub(crate) pivot_row: Vec<f64>,

@@ -96,13 +96,14 @@ pub fn advance_activation(model: &Model, params: &SimParams, data: &mut Data) {
     }
 }
 
-/// Assemble the step's linear system `A du = b` into `data.system` and `data.rhs` (the
-/// activations must already be advanced). `data.velocity` holds u0 afterwards.
+/// Assemble the step's linear system `A du = b` into `data.system_padded` (rows
+/// [`system_stride`] apart, the padding columns zero: what [`lu_factor_padded`] factors) and
+/// `data.rhs` (the activations must already be advanced). `data.velocity` holds u0 afterwards.
 pub fn assemble(model: &Model, params: &SimParams, data: &mut Data) {
     let h = params.timestep;
     let mut u0 = std::mem::take(&mut data.velocity);
     gather_velocity(model, data, &mut u0);
-    let mut a = std::mem::take(&mut data.system);
+    let mut a = std::mem::take(&mut data.system_padded);
     let mut q = std::mem::take(&mut data.force);
     let mut rhs = std::mem::take(&mut data.rhs);
     a.iter_mut().for_each(|x| *x = 0.0);
@@ -122,23 +123,30 @@ pub fn assemble(model: &Model, params: &SimParams, data: &mut Data) {
     for (r, qv) in rhs.iter_mut().zip(q.iter()) {
         *r += h * qv;
     }
-    data.system = a;
+    data.system_padded = a;
     data.force = q;
     data.rhs = rhs;
     data.velocity = u0;
 }
 
+/// Row stride of the step's system matrix (`nv` rounded up to a multiple of four, for the LU's
+/// aligned row updates): every assembly function indexes `A` with it.
+#[inline(always)]
+pub(crate) fn system_stride(nv: usize) -> usize {
+    padded_stride(nv)
+}
+
 /// Mass matrix: `A += M` (mass on the linear block, world inertia on the angular block).
 #[inline(never)]
 fn assemble_mass(model: &Model, data: &Data, a: &mut [f64]) {
-    let nv = model.nv();
+    let sa = system_stride(model.nv());
     for (k, b) in model.dynamic.iter().enumerate() {
         let m = model.bodies.mass[b.0];
         let iw = world_inertia(model, &data.poses, *b);
         for i in 0..3 {
-            a[(6 * k + i) * nv + 6 * k + i] = m;
+            a[(6 * k + i) * sa + 6 * k + i] = m;
             for j in 0..3 {
-                a[(6 * k + 3 + i) * nv + 6 * k + 3 + j] = iw[(i, j)];
+                a[(6 * k + 3 + i) * sa + 6 * k + 3 + j] = iw[(i, j)];
             }
         }
     }
@@ -186,7 +194,7 @@ fn assemble_spring_damping_inline(
     if !analytic_stiffness_applies(model) {
         return assemble_spring_damping_rows(model, h, data, u0, a, q);
     }
-    let nv = model.nv();
+    let sa = system_stride(model.nv());
     let sp = &model.springs;
     for s in 0..sp.name.len() {
         let (sid, st) = (SpringId(s), &data.spring_states[s]);
@@ -238,7 +246,7 @@ fn assemble_spring_damping_inline(
                 ];
                 for (bi, bj, m) in blocks {
                     for i in 0..3 {
-                        let start = (o1 + bi + i) * nv + o2 + bj;
+                        let start = (o1 + bi + i) * sa + o2 + bj;
                         let row: &mut [f64; 3] =
                             (&mut a[start..start + 3]).try_into().expect("three");
                         for j in 0..3 {
@@ -261,6 +269,7 @@ fn assemble_spring_damping_rows(
     q: &mut [f64],
 ) {
     let nv = model.nv();
+    let sa = system_stride(nv);
     let mut rows: [Vec<f64>; 6] = std::array::from_fn(|_| vec![0.0; nv]);
     let mut dofs = [0usize; 12];
     for s in 0..model.springs.name.len() {
@@ -304,7 +313,7 @@ fn assemble_spring_damping_rows(
                 for i in 0..6 {
                     acc += rows[i][r] * ws[i][n2];
                 }
-                a[r * nv + col] += h * acc;
+                a[r * sa + col] += h * acc;
             }
         }
     }
@@ -338,13 +347,13 @@ fn assemble_elastic_stiffness_inline(
         return assemble_elastic_stiffness_fd(model, params, data, u0, a, rhs);
     }
     let h2 = params.timestep * params.timestep;
-    let nv = model.nv();
+    let sa = system_stride(model.nv());
     let mut add_block = |rk: usize, ck: usize, k: &Rows6| {
         let uc: &[f64; 6] = u0[6 * ck..6 * ck + 6].try_into().expect("six");
         for (i, krow) in k.iter().enumerate() {
             let r = 6 * rk + i;
             let hk: [f64; 6] = std::array::from_fn(|j| h2 * krow[j]);
-            let arow: &mut [f64; 6] = (&mut a[r * nv + 6 * ck..r * nv + 6 * ck + 6])
+            let arow: &mut [f64; 6] = (&mut a[r * sa + 6 * ck..r * sa + 6 * ck + 6])
                 .try_into()
                 .expect("six");
             let mut acc = 0.0;
@@ -391,6 +400,7 @@ fn assemble_elastic_stiffness_fd(
 ) {
     let h = params.timestep;
     let nv = model.nv();
+    let sa = system_stride(nv);
     let delta = params.fd_step;
     let mut base = vec![0.0; nv];
     let mut plus = vec![0.0; nv];
@@ -414,7 +424,7 @@ fn assemble_elastic_stiffness_fd(
             for r in 0..nv {
                 let kij = (plus[r] - base[r]) / delta;
                 if kij != 0.0 {
-                    a[r * nv + col] -= h * h * kij;
+                    a[r * sa + col] -= h * h * kij;
                     rhs[r] += h * h * kij * uc;
                 }
             }
@@ -538,6 +548,7 @@ fn assemble_muscles_inline(
         }
     }
     let nd = pairs.nd;
+    let sa = system_stride(nv);
     for bi in 0..nd {
         for bj in bi..nd {
             let p = bi * nd + bj;
@@ -550,20 +561,20 @@ fn assemble_muscles_inline(
             if bi == bj {
                 // The upper triangle, mirrored: the block stays exactly symmetric.
                 for k in 0..6 {
-                    let row = row6(a, nv, oi + k, oi);
+                    let row = row6(a, sa, oi + k, oi);
                     for l in 0..6 {
                         row[l] += if l >= k { acc[k][l] } else { acc[l][k] };
                     }
                 }
             } else {
                 for k in 0..6 {
-                    let row = row6(a, nv, oi + k, oj);
+                    let row = row6(a, sa, oi + k, oj);
                     for l in 0..6 {
                         row[l] += acc[k][l];
                     }
                 }
                 for l in 0..6 {
-                    let row = row6(a, nv, oj + l, oi);
+                    let row = row6(a, sa, oj + l, oi);
                     for k in 0..6 {
                         row[k] += acc[k][l];
                     }
@@ -573,10 +584,10 @@ fn assemble_muscles_inline(
     }
 }
 
-/// Entries `c..c + 6` of row `r` of the `nv`-column row-major matrix `a`.
+/// Entries `c..c + 6` of row `r` of the row-major matrix `a` whose rows are `stride` apart.
 #[inline(always)]
-fn row6(a: &mut [f64], nv: usize, r: usize, c: usize) -> &mut [f64; 6] {
-    (&mut a[r * nv + c..r * nv + c + 6])
+fn row6(a: &mut [f64], stride: usize, r: usize, c: usize) -> &mut [f64; 6] {
+    (&mut a[r * stride + c..r * stride + c + 6])
         .try_into()
         .expect("six")
 }
@@ -718,22 +729,14 @@ pub(crate) fn block6(row: &[f64], b: usize) -> [f64; 6] {
     out
 }
 
-/// Factor `data.system` (`nv x nv`) into `data.system_padded` with [`lu_factor_padded`] (the
-/// same bits as [`crate::linalg::lu_factor`] of `data.system`).
+/// Factor the assembled system in place (`data.system_padded`, [`system_stride`]) with
+/// [`lu_factor_padded`] (the same bits as [`crate::linalg::lu_factor`] of the unpadded matrix).
 #[inline(never)]
 fn lu_factor_step(data: &mut Data, nv: usize) -> bool {
-    let stride = padded_stride(nv);
-    for (dst, src) in data
-        .system_padded
-        .chunks_exact_mut(stride)
-        .zip(data.system.chunks_exact(nv))
-    {
-        dst[..nv].copy_from_slice(src);
-    }
     lu_factor_padded(
         &mut data.system_padded,
         nv,
-        stride,
+        system_stride(nv),
         &mut data.pivots,
         &mut data.pivot_row,
     )
@@ -839,7 +842,7 @@ pub fn step_in_range(model: &Model, params: &SimParams, data: &mut Data) -> Opti
     lu_solve_padded(
         &data.system_padded,
         nv,
-        padded_stride(nv),
+        system_stride(nv),
         &data.pivots,
         &mut data.rhs,
     );
@@ -882,7 +885,7 @@ mod tests {
             }
             let mut u0 = vec![0.0; nv];
             gather_velocity(&model, &data, &mut u0);
-            let zeros = || (vec![0.0; nv * nv], vec![0.0; nv]);
+            let zeros = || (vec![0.0; nv * system_stride(nv)], vec![0.0; nv]);
             let ((mut a1, mut q1), (mut a2, mut q2)) = (zeros(), zeros());
             assemble_spring_damping(&model, h, &data, &u0, &mut a1, &mut q1);
             assemble_spring_damping_inline(&model, h, &data, &u0, &mut a2, &mut q2);
@@ -893,7 +896,7 @@ mod tests {
             assert_eq!((bits(&a1), bits(&r1)), (bits(&a2), bits(&r2)), "stiffness");
             assert!(a1.iter().any(|x| *x != 0.0) && r1.iter().any(|x| *x != 0.0));
             // The solve of this step's factored system.
-            let stride = crate::linalg::padded_stride(nv);
+            let stride = system_stride(nv);
             let mut b1: Vec<f64> = (0..nv).map(|i| (i as f64 * 0.37).sin()).collect();
             let mut b2 = b1.clone();
             crate::linalg::lu_solve_padded(&data.system_padded, nv, stride, &data.pivots, &mut b1);
@@ -930,7 +933,8 @@ mod tests {
             if s % 10 != 9 {
                 continue;
             }
-            let (mut a, mut q, mut rhs) = (vec![0.0; nv * nv], vec![0.0; nv], vec![0.0; nv]);
+            let sa = system_stride(nv);
+            let (mut a, mut q, mut rhs) = (vec![0.0; nv * sa], vec![0.0; nv], vec![0.0; nv]);
             assemble_muscles(&model, h, &mut data, &mut a, &mut q, &mut rhs);
             let mut dense = vec![0.0; nv * nv];
             let mut scale = 0.0f64;
@@ -946,13 +950,16 @@ mod tests {
                     }
                 }
             }
-            for i in 0..nv * nv {
-                assert!((a[i] - dense[i]).abs() <= 1e-12 * scale, "entry {i}");
-            }
             for r in 0..nv {
                 for c in 0..nv {
-                    assert_eq!(a[r * nv + c], a[c * nv + r], "symmetric");
+                    let (x, d) = (a[r * sa + c], dense[r * nv + c]);
+                    assert!((x - d).abs() <= 1e-12 * scale, "entry ({r}, {c})");
+                    assert_eq!(x, a[c * sa + r], "symmetric");
                 }
+                assert!(
+                    a[r * sa + nv..(r + 1) * sa].iter().all(|x| *x == 0.0),
+                    "padding"
+                );
             }
         }
     }
