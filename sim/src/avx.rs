@@ -6,8 +6,30 @@
 /// Defines `fn $name(args) -> ret` that runs `$body(args)` (an `#[inline(always)]` function, so
 /// that each build inlines its own copy) through `$avx`, the same call built with
 /// `#[target_feature(enable = "avx")]`, when the CPU has AVX, and directly otherwise. The
-/// dispatcher takes the attributes and documentation given before `fn`.
+/// dispatcher takes the attributes and documentation given before `fn`. A method (`&mut self`
+/// first) is dispatched the same way, to methods of the same `impl`.
 macro_rules! avx_dispatch {
+    (
+        $(#[$meta:meta])*
+        $vis:vis fn $name:ident via $avx:ident => $body:ident ( &mut $s:ident $(, $arg:ident : $ty:ty)* $(,)? ) $(-> $ret:ty)?
+    ) => {
+        $(#[$meta])*
+        $vis fn $name(&mut $s, $($arg: $ty),*) $(-> $ret)? {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx") {
+                // SAFETY: the CPU supports AVX (checked just above).
+                return unsafe { $s.$avx($($arg),*) };
+            }
+            $s.$body($($arg),*)
+        }
+
+        #[doc = concat!("[`Self::", stringify!($name), "`] built for AVX.")]
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx")]
+        unsafe fn $avx(&mut $s, $($arg: $ty),*) $(-> $ret)? {
+            $s.$body($($arg),*)
+        }
+    };
     (
         $(#[$meta:meta])*
         $vis:vis fn $name:ident via $avx:ident => $body:ident ( $($arg:ident : $ty:ty),* $(,)? ) $(-> $ret:ty)?

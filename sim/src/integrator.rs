@@ -69,8 +69,7 @@ pub fn check_excitation(values: &[f64], expected: usize) -> Result<usize, StepEr
             got: values.len(),
         });
     }
-    if !crate::linalg::all_finite(values) {
-        let index = values.iter().position(|e| !e.is_finite()).unwrap_or(0);
+    if let Some(index) = crate::linalg::first_non_finite(values) {
         return Err(StepError::NonFinite { index });
     }
     Ok(values.iter().filter(|e| !(0.0..=1.0).contains(*e)).count())

@@ -6,7 +6,8 @@
 //! - [`cholesky_in_place`], [`cholesky_solve`]: Cholesky (column-major, lower triangle) for the
 //!   positive definite systems of [`crate::qp`];
 //! - [`dot`], [`axpy`]: the vector kernels of [`crate::qp`], with a fixed summation order;
-//! - [`all_finite`]: a finiteness check that vectorizes (for the checks of every step and QP).
+//! - [`all_finite`], [`first_non_finite`]: finiteness checks that vectorize (for the checks of
+//!   every step and QP).
 
 use crate::avx::avx_dispatch;
 
@@ -399,6 +400,17 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
 #[inline]
 pub fn all_finite(x: &[f64]) -> bool {
     x.iter().fold(true, |ok, v| ok & v.is_finite())
+}
+
+/// The index of the first entry of `x` that is not finite, if one is: [`all_finite`]'s pass,
+/// and the search only when it fails.
+#[inline]
+pub fn first_non_finite(x: &[f64]) -> Option<usize> {
+    if all_finite(x) {
+        None
+    } else {
+        x.iter().position(|v| !v.is_finite())
+    }
 }
 
 /// `y += alpha x`.

@@ -237,36 +237,17 @@ impl LowRankHessian {
         (t, stays)
     }
 
-    /// [`Self::dual_newton_inline`], built for AVX where the CPU has it (its sums are written
-    /// with fixed accumulators and never fused, so both builds give the same bits).
-    fn dual_newton(
-        &mut self,
-        g: &[f64],
-        lo: &[f64],
-        hi: &[f64],
-        warm_start: Option<&[VarState]>,
-        budget: usize,
-    ) -> DualResult {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx") {
-            // SAFETY: the CPU supports AVX (checked just above).
-            return unsafe { self.dual_newton_avx(g, lo, hi, warm_start, budget) };
-        }
-        self.dual_newton_inline(g, lo, hi, warm_start, budget)
-    }
-
-    /// [`Self::dual_newton`] built for AVX.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx")]
-    unsafe fn dual_newton_avx(
-        &mut self,
-        g: &[f64],
-        lo: &[f64],
-        hi: &[f64],
-        warm_start: Option<&[VarState]>,
-        budget: usize,
-    ) -> DualResult {
-        self.dual_newton_inline(g, lo, hi, warm_start, budget)
+    crate::avx::avx_dispatch! {
+        /// [`Self::dual_newton_inline`], built for AVX where the CPU has it (its sums are written
+        /// with fixed accumulators and never fused, so both builds give the same bits).
+        fn dual_newton via dual_newton_avx => dual_newton_inline(
+            &mut self,
+            g: &[f64],
+            lo: &[f64],
+            hi: &[f64],
+            warm_start: Option<&[VarState]>,
+            budget: usize,
+        ) -> DualResult
     }
 
     /// Dual semismooth Newton with exact line search on the strongly concave, piecewise

@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, DVector};
 
 use super::dual_newton::DualWork;
 use super::{BoxQpHessian, QpError, QpOptions, QpSolution, VarState};
-use crate::linalg::{all_finite, axpy, cholesky_in_place, cholesky_solve, dot};
+use crate::linalg::{axpy, cholesky_in_place, cholesky_solve, dot, first_non_finite};
 
 /// The weight `W` of a [`LowRankHessian`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -87,19 +87,13 @@ impl LowRankHessian {
         // Slices, not nalgebra's iterators: these loops run once per solve (a reset, an FDAT
         // step) and vectorize as slices.
         let ds = d.as_slice();
-        if !all_finite(ds) {
-            let index = ds.iter().position(|v| !v.is_finite()).unwrap_or(0);
+        if let Some(index) = first_non_finite(ds) {
             return Err(QpError::NonFinite { what: "d", index });
         }
         if ds.iter().any(|&v| v <= 0.0) {
             return Err(QpError::NotPositiveDefinite);
         }
-        if !all_finite(a.as_slice()) {
-            let index = a
-                .as_slice()
-                .iter()
-                .position(|v| !v.is_finite())
-                .unwrap_or(0);
+        if let Some(index) = first_non_finite(a.as_slice()) {
             return Err(QpError::NonFinite { what: "A", index });
         }
         let mut sqrt_w = std::mem::take(&mut self.vm);
@@ -125,7 +119,7 @@ impl LowRankHessian {
                         got: v.len(),
                     });
                 }
-                if let Some(index) = v.as_slice().iter().position(|x| !x.is_finite()) {
+                if let Some(index) = first_non_finite(v.as_slice()) {
                     return Err(QpError::NonFinite { what: "W", index });
                 }
                 if v.as_slice().iter().any(|&x| x < 0.0) {
