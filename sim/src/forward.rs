@@ -37,10 +37,34 @@ avx_dispatch! {
     pub fn path_update via path_update_avx => path_update_inline(model: &Model, data: &mut Data)
 }
 
+avx_dispatch! {
+    /// [`path_update`] and the muscles' lengthening speeds (`J u`, from the state's velocities),
+    /// each speed taken right after its muscle's Jacobian row, while the row is in cache.
+    #[inline(never)]
+    fn paths_and_speeds via paths_and_speeds_avx => paths_and_speeds_inline(model: &Model, data: &mut Data)
+}
+
 #[inline(always)]
 fn path_update_inline(model: &Model, data: &mut Data) {
+    path_stage::<false>(model, data);
+}
+
+#[inline(always)]
+fn paths_and_speeds_inline(model: &Model, data: &mut Data) {
+    path_stage::<true>(model, data);
+}
+
+/// The path stage: paths, lengths, length Jacobians and touched masks, and with `SPEEDS` the
+/// lengthening speeds as well.
+#[inline(always)]
+fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
     let nv = model.nv();
     data.force_map.update(model, &data.poses);
+    // The generalized velocities (`qdot`), for the speeds.
+    let mut qdot = std::mem::take(&mut data.velocity);
+    if SPEEDS {
+        gather_velocity(model, data, &mut qdot);
+    }
     // Each per-muscle array walked in step (no index checks in the loop).
     let Data {
         poses,
@@ -49,6 +73,7 @@ fn path_update_inline(model: &Model, data: &mut Data) {
         layout,
         path_count,
         muscle_length,
+        muscle_velocity,
         length_jacobian,
         touched,
         ..
@@ -72,6 +97,7 @@ fn path_update_inline(model: &Model, data: &mut Data) {
         touched,
         length_jacobian,
         nv,
+        SPEEDS.then_some((&qdot[..], &mut muscle_velocity[..])),
     );
     let muscles = path_slot
         .windows(2)
@@ -81,9 +107,12 @@ fn path_update_inline(model: &Model, data: &mut Data) {
         .zip(touched.iter_mut())
         .zip(muscle_length.iter_mut())
         .zip(path_count.iter_mut())
-        .zip(length_jacobian.chunks_exact_mut(nv));
-    for (m, (((((((slots, &reach), &straight), &grouped), touched), length), count), row)) in
-        muscles.enumerate()
+        .zip(length_jacobian.chunks_exact_mut(nv))
+        .zip(muscle_velocity.iter_mut());
+    for (
+        m,
+        ((((((((slots, &reach), &straight), &grouped), touched), length), count), row), speed),
+    ) in muscles.enumerate()
     {
         if grouped {
             continue;
@@ -103,6 +132,9 @@ fn path_update_inline(model: &Model, data: &mut Data) {
             );
             *count = end - start;
             *touched = touched_blocks(reach, row);
+            if SPEEDS {
+                *speed = row_speed(row, *touched, &qdot);
+            }
             continue;
         }
         let (n_points, path_length) = compute_path(model, poses, m, out);
@@ -125,7 +157,31 @@ fn path_update_inline(model: &Model, data: &mut Data) {
             force_map.add(model, a.body, &a.position, &(-u), row);
         }
         *touched = touched_blocks(reach, row);
+        if SPEEDS {
+            *speed = row_speed(row, *touched, &qdot);
+        }
     }
+    data.velocity = qdot;
+}
+
+/// A muscle's lengthening speed `row . u` over its touched blocks only (the row is zero
+/// elsewhere), in index order.
+#[inline(always)]
+fn row_speed(row: &[f64], touched: u64, u: &[f64]) -> f64 {
+    let mut ldot = 0.0;
+    let mut mask = touched;
+    while mask != 0 {
+        let b = 6 * mask.trailing_zeros() as usize;
+        let (r6, u6): (&[f64; 6], &[f64; 6]) = (
+            row[b..b + 6].try_into().expect("six"),
+            u[b..b + 6].try_into().expect("six"),
+        );
+        for k in 0..6 {
+            ldot += r6[k] * u6[k];
+        }
+        mask &= mask - 1;
+    }
+    ldot
 }
 
 /// The blocks of `reach` where `row` is not zero, as a mask.
@@ -213,41 +269,19 @@ pub fn gather_velocity(model: &Model, data: &Data, out: &mut [f64]) {
 /// Bring every derived quantity up to date with the state (MuJoCo's `mj_forward`).
 pub fn forward(model: &Model, data: &mut Data) {
     data.update_kinematic_bodies(model);
-    path_update(model, data);
+    paths_and_speeds(model, data);
     muscle_forces(model, data);
 }
 
 avx_dispatch! {
-    /// Muscle lengthening speeds (`J u`) and forces with their derivatives, from the lengths and
-    /// length Jacobians of [`path_update`] and the state's velocities and activations.
+    /// Muscle forces with their derivatives, from the lengths and speeds of
+    /// [`paths_and_speeds`] and the state's activations.
     #[inline(never)]
     fn muscle_forces via muscle_forces_avx => muscle_forces_inline(model: &Model, data: &mut Data)
 }
 
 #[inline(always)]
 fn muscle_forces_inline(model: &Model, data: &mut Data) {
-    let nv = model.nv();
-    let mut u = std::mem::take(&mut data.velocity);
-    gather_velocity(model, data, &mut u);
-    let rows = data.length_jacobian.chunks_exact(nv).zip(&data.touched);
-    for ((row, &touched), speed) in rows.zip(data.muscle_velocity.iter_mut()) {
-        // J u over the touched blocks only (the row is zero elsewhere), in index order.
-        let mut ldot = 0.0;
-        let mut mask = touched;
-        while mask != 0 {
-            let b = 6 * mask.trailing_zeros() as usize;
-            let (r6, u6): (&[f64; 6], &[f64; 6]) = (
-                row[b..b + 6].try_into().expect("six"),
-                u[b..b + 6].try_into().expect("six"),
-            );
-            for k in 0..6 {
-                ldot += r6[k] * u6[k];
-            }
-            mask &= mask - 1;
-        }
-        *speed = ldot;
-    }
-    data.velocity = u;
     match model.muscle_defaults.tendon {
         TendonModel::Rigid => tendon_parts_batch(
             &muscle_arrays(model),
@@ -312,6 +346,55 @@ mod tests {
             };
             assert_eq!(bits(&data), bits(&portable), "step {s}");
             assert!(data.muscle_force.iter().any(|f| *f > 0.0));
+        }
+    }
+
+    /// The speeds taken beside the paths (`paths_and_speeds`, AVX and portable builds) are the
+    /// bits of `J u` over each muscle's touched blocks taken after the whole path stage, and the
+    /// paths and rows are the bits of [`path_update`]'s.
+    #[test]
+    fn speeds_beside_the_paths_are_the_bits_of_j_u_after_them() {
+        let model = crate::model::builtin::load("lumbar-spine").expect("model");
+        let params = crate::SimParams::with_timestep(model.timestep);
+        let mut data = Data::new(&model);
+        let (nm, nv) = (model.num_muscles(), model.nv());
+        let mut u = vec![0.0; nv];
+        for s in 0..12 {
+            let e: Vec<f64> = (0..nm)
+                .map(|m| ((m * 7 + s * 3) % 11) as f64 / 10.0)
+                .collect();
+            crate::step(&model, &params, &mut data, &e).expect("step");
+            let mut portable = data.clone();
+            paths_and_speeds_inline(&model, &mut portable);
+            let mut paths_only = data.clone();
+            paths_only.muscle_velocity.fill(f64::NAN);
+            path_update(&model, &mut paths_only);
+            gather_velocity(&model, &data, &mut u);
+            for m in 0..nm {
+                let row = &data.length_jacobian[m * nv..(m + 1) * nv];
+                let want = row_speed(row, data.touched[m], &u);
+                assert_eq!(
+                    data.muscle_velocity[m].to_bits(),
+                    want.to_bits(),
+                    "muscle {m}"
+                );
+                assert_eq!(
+                    portable.muscle_velocity[m].to_bits(),
+                    want.to_bits(),
+                    "muscle {m}"
+                );
+                assert!(
+                    paths_only.muscle_velocity[m].is_nan(),
+                    "path_update leaves speeds"
+                );
+            }
+            let bits = |d: &[f64]| d.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(&paths_only.length_jacobian),
+                bits(&data.length_jacobian)
+            );
+            assert_eq!(bits(&paths_only.muscle_length), bits(&data.muscle_length));
+            assert!(data.muscle_velocity.iter().any(|v| *v != 0.0), "step {s}");
         }
     }
 }

@@ -124,6 +124,7 @@ impl OneSegmentMuscles {
         touched: &mut [u64],
         jacobian: &mut [f64],
         nv: usize,
+        mut speeds: Option<(&[f64], &mut [f64])>,
     ) {
         for g in &self.groups {
             let com = force_map.com(g.moving);
@@ -170,11 +171,19 @@ impl OneSegmentMuscles {
                     let v = [f[0][l], f[1][l], f[2][l], t[0][l], t[1][l], t[2][l]];
                     v.map(|x| 0.0 + x)
                 };
-                touched[m] = if row.iter().any(|x| *x != 0.0) {
-                    1 << block
-                } else {
-                    0
-                };
+                let moves = row.iter().any(|x| *x != 0.0);
+                touched[m] = if moves { 1 << block } else { 0 };
+                if let Some((u, speed)) = speeds.as_mut() {
+                    // `J u` over the touched block, as `forward::row_speed` takes it.
+                    let mut ldot = 0.0;
+                    if moves {
+                        let u6 = &u[g.offset..g.offset + 6];
+                        for k in 0..6 {
+                            ldot += row[k] * u6[k];
+                        }
+                    }
+                    speed[m] = ldot;
+                }
             }
         }
     }
