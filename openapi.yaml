@@ -91,7 +91,8 @@ paths:
         `artisynth_env_steps_total`, `artisynth_env_resets_total`,
         `artisynth_env_diverged_steps_total`, `artisynth_envs_created_total`,
         `artisynth_envs_deleted_total`, `artisynth_envs_expired_total`,
-        `artisynth_envs_dropped_total`, `artisynth_envs_live` (gauge).
+        `artisynth_envs_dropped_total`, `artisynth_env_reset_draws_prepared_total`,
+        `artisynth_envs_live` (gauge).
       responses:
         "200":
           description: Metrics.

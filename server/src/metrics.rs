@@ -165,6 +165,11 @@ impl Metrics {
                 "Environments dropped because a reset could not recover them from a fault.",
                 &stats.panics,
             ),
+            (
+                "artisynth_env_reset_draws_prepared_total",
+                "Reset target draws made ahead, between batch requests, for episodes about to end.",
+                &stats.prepared_draws,
+            ),
         ];
         for (name, help, v) in counters {
             let _ = writeln!(out, "# HELP {name} {help}");

@@ -30,6 +30,49 @@ fn same_seed_gives_the_same_target_and_trajectory_bit_for_bit() {
     }
 }
 
+/// A reset whose draw was made ahead (`Env::prepare_reset`, between steps, any number of times)
+/// gives the bits of one that draws itself, and a seeded reset after a prepared draw ignores it.
+#[test]
+fn a_prepared_reset_draw_gives_the_bits_of_a_reset_that_draws() {
+    let mut plain = spine_env(EnvConfig::default());
+    let mut ahead = spine_env(EnvConfig::default());
+    let act: Vec<f64> = (0..210).map(|m| (m % 7) as f64 / 20.0).collect();
+    for episode in 0..6u64 {
+        for k in 0..3 {
+            if k == 1 || episode % 2 == 0 {
+                ahead.prepare_reset();
+                assert!(ahead.reset_prepared());
+            }
+            assert_eq!(
+                plain.step(&act).expect("step"),
+                ahead.step(&act).expect("step")
+            );
+        }
+        let seed = (episode == 3).then_some(100 + episode);
+        let (po, pi) = plain.reset(seed, None).expect("reset");
+        let (ao, ai) = ahead.reset(seed, None).expect("reset");
+        assert!(!ahead.reset_prepared(), "a reset takes the draw");
+        let bits = |o: &[f32]| o.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&po), bits(&ao), "episode {episode}");
+        assert_eq!(pi, ai, "episode {episode}");
+    }
+    // An explicit target still takes (and advances past) the draw, prepared or not.
+    ahead.prepare_reset();
+    let target = Some(Target::Spine(SpineTarget {
+        flexion_deg: 10.0,
+        lateral_bending_deg: 0.0,
+        axial_rotation_deg: 0.0,
+    }));
+    assert_eq!(
+        plain.reset(None, target).expect("reset"),
+        ahead.reset(None, target).expect("reset")
+    );
+    assert_eq!(
+        plain.reset(None, None).expect("reset"),
+        ahead.reset(None, None).expect("reset")
+    );
+}
+
 #[test]
 fn reward_is_the_papers_formula_on_the_reported_terms() {
     let cfg = EnvConfig {

@@ -117,6 +117,29 @@ impl Registry {
         results.into_iter().collect()
     }
 
+    /// Which environments of `ids` (of `caller`) should draw their next reset ahead
+    /// ([`Registry::prepare_reset`]) after a batch step: those not faulted whose draw is not made
+    /// yet, the episodes nearest their step limit first, as many as keep up with the batch's
+    /// resets (one per environment per episode: `ceil(n / max_steps) + 1` per batch), so that
+    /// the draws spread over the episode instead of all coming due at its last step (the
+    /// environments of a vector env end their episodes together). Unknown ids are left out.
+    pub fn resets_to_prepare(&self, caller: Caller, ids: &[u64]) -> Vec<Arc<Slot>> {
+        use std::sync::atomic::Ordering::Relaxed;
+        let mut open: Vec<Arc<Slot>> = ids
+            .iter()
+            .filter_map(|id| self.get_for(*id, caller).ok())
+            .filter(|slot| !slot.reset_prepared.load(Relaxed) && slot.fault.lock().is_none())
+            .collect();
+        let Some(steps) = open.iter().map(|s| s.config.max_steps.max(1)).min() else {
+            return open;
+        };
+        let budget = ids.len().div_ceil(steps as usize) + 1;
+        // Nearest the limit first (a stable sort: ties keep the request's order).
+        open.sort_by_key(|slot| std::cmp::Reverse(slot.episode_step.load(Relaxed)));
+        open.truncate(budget);
+        open
+    }
+
     /// Reset many environments of `caller` in parallel; `seeds`, when given, has one entry (or
     /// null) per id.
     pub fn batch_reset(
@@ -147,6 +170,8 @@ impl Registry {
 mod tests {
     use super::*;
     use crate::registry::is_fault;
+    use sim::env::EnvConfig;
+    use std::sync::atomic::Ordering;
 
     #[test]
     fn a_panicking_step_in_a_batch_is_a_fault_transition_and_autoreset_recovers() {
@@ -168,5 +193,89 @@ mod tests {
         assert!(is_fault(&items[0].transition));
         assert!(items[0].reset.is_some(), "autoreset recovers it");
         assert!(a.fault().is_none());
+    }
+
+    /// Reset draws made ahead between batch steps (as the route does after each) leave every
+    /// batch's transitions and autoresets the bits of a registry that draws at each reset; the
+    /// environments nearest their step limit are drawn first, within the budget, and none twice.
+    #[test]
+    fn draws_prepared_between_batches_give_the_same_bits_and_are_spread() {
+        let config = || {
+            Some(EnvConfig {
+                max_steps: 4,
+                ..EnvConfig::default()
+            })
+        };
+        let (plain, ahead) = (Registry::new(8, None), Registry::new(8, None));
+        let mut ids = Vec::new();
+        for seed in 0..5u64 {
+            let a = plain
+                .create("lumbar-spine", Some(seed), config())
+                .expect("create");
+            let b = ahead
+                .create("lumbar-spine", Some(seed), config())
+                .expect("create");
+            assert_eq!(a.id, b.id);
+            ids.push(a.id);
+        }
+        // Stagger the episodes: environment i starts i steps in (mod 4).
+        for (i, id) in ids.iter().enumerate() {
+            for _ in 0..i % 4 {
+                for reg in [&plain, &ahead] {
+                    let one = Actions::Rows(vec![vec![0.1; 210]]);
+                    reg.batch_step(Caller::ANONYMOUS, &[*id], &one, true)
+                        .expect("step");
+                }
+            }
+        }
+        let mut prepared = 0;
+        for k in 0..10 {
+            let rows = (0..ids.len())
+                .map(|i| vec![((i + k) % 5) as f64 / 8.0; 210])
+                .collect();
+            let actions = Actions::Rows(rows);
+            let a = plain
+                .batch_step(Caller::ANONYMOUS, &ids, &actions, true)
+                .expect("step");
+            let b = ahead
+                .batch_step(Caller::ANONYMOUS, &ids, &actions, true)
+                .expect("step");
+            for (x, y) in a.iter().zip(&b) {
+                assert_eq!(x.transition, y.transition, "batch {k}");
+                assert_eq!(x.reset, y.reset, "batch {k}");
+            }
+            let due = ahead.resets_to_prepare(Caller::ANONYMOUS, &ids);
+            // ceil(5 / 4) + 1 = 3 at most, the nearest the limit first, none drawn already.
+            assert!(due.len() <= 3, "batch {k}: {} due", due.len());
+            let steps: Vec<u32> = due
+                .iter()
+                .map(|s| s.episode_step.load(Ordering::Relaxed))
+                .collect();
+            assert!(
+                steps.windows(2).all(|w| w[0] >= w[1]),
+                "batch {k}: {steps:?}"
+            );
+            for slot in &due {
+                assert!(!slot.reset_prepared.load(Ordering::Relaxed));
+                ahead.prepare_reset(slot);
+                assert!(slot.reset_prepared.load(Ordering::Relaxed));
+                prepared += 1;
+            }
+        }
+        assert!(prepared >= 8, "only {prepared} draws made ahead");
+        assert_eq!(
+            ahead.stats().prepared_draws.load(Ordering::Relaxed),
+            prepared
+        );
+        // A seeded reset after a draw made ahead draws afresh: still the same bits.
+        let slot = ahead.get_for(ids[0], Caller::ANONYMOUS).expect("slot");
+        ahead.prepare_reset(&slot);
+        let a = plain
+            .batch_reset(Caller::ANONYMOUS, &ids, Some(&[Some(9); 5]))
+            .expect("reset");
+        let b = ahead
+            .batch_reset(Caller::ANONYMOUS, &ids, Some(&[Some(9); 5]))
+            .expect("reset");
+        assert_eq!(a, b);
     }
 }

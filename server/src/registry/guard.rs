@@ -75,16 +75,31 @@ impl Registry {
     ) -> Result<T, String> {
         // Our own panics never poison the lock (they are caught below while it is held); take
         // the environment anyway if something else did, and fault it.
-        let mut env = slot.env.lock().unwrap_or_else(|poisoned| {
+        let env = slot.env.lock().unwrap_or_else(|poisoned| {
             slot.env.clear_poison();
             *slot.fault.lock() = Some("its lock was poisoned".into());
             poisoned.into_inner()
         });
+        let result = self.guarded_locked(slot, env, f);
+        slot.last_used_ms.store(self.now_ms(), Ordering::Relaxed);
+        result
+    }
+
+    /// [`Registry::guarded`] on an environment whose lock is held already (`env`), released at
+    /// the end; does not mark the slot used.
+    fn guarded_locked<T>(
+        &self,
+        slot: &Slot,
+        mut env: std::sync::MutexGuard<'_, Env>,
+        f: impl FnOnce(&mut Env, bool) -> T,
+    ) -> Result<T, String> {
         let faulted = slot.fault.lock().is_some();
         let caught = catch_unwind(AssertUnwindSafe(|| f(&mut env, faulted)));
         slot.episode_step
             .store(env.episode_steps(), Ordering::Relaxed);
-        let result = caught.map_err(|p| {
+        slot.reset_prepared
+            .store(env.reset_prepared(), Ordering::Relaxed);
+        caught.map_err(|p| {
             let why = panic_message(&p);
             *slot.fault.lock() = Some(why.clone());
             self.stats.faults.fetch_add(1, Ordering::Relaxed);
@@ -94,10 +109,28 @@ impl Registry {
                 "environment code panicked: the episode is over; a reset recovers it"
             );
             why
+        })
+    }
+
+    /// Make the next reset's target draw of `slot`'s environment now ([`Env::prepare_reset`]),
+    /// if nothing else holds the environment and it is not faulted: for the time between
+    /// requests, so that the reset that ends its episode (an autoreset, or a reset without a
+    /// seed) takes the draw instead of making it. It waits for nothing (an environment in use is skipped),
+    /// does not mark the slot used, and changes no result. A panic faults the environment as any
+    /// other would.
+    pub fn prepare_reset(&self, slot: &Slot) {
+        let Ok(env) = slot.env.try_lock() else {
+            return;
+        };
+        let prepared = self.guarded_locked(slot, env, |env, faulted| {
+            if !faulted {
+                env.prepare_reset();
+            }
+            !faulted
         });
-        drop(env);
-        slot.last_used_ms.store(self.now_ms(), Ordering::Relaxed);
-        result
+        if prepared == Ok(true) {
+            self.stats.prepared_draws.fetch_add(1, Ordering::Relaxed);
+        }
     }
 
     /// [`Registry::guarded`] for an operation that answers an error when it panics: a panic in

@@ -92,6 +92,8 @@ pub struct Stats {
     pub faults: AtomicU64,
     /// Environments dropped because a reset could not recover them from a fault.
     pub panics: AtomicU64,
+    /// Reset draws made ahead, between requests ([`Registry::prepare_reset`]).
+    pub prepared_draws: AtomicU64,
 }
 
 /// All hosted environments.

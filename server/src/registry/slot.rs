@@ -1,7 +1,7 @@
 //! One hosted environment: the [`Env`] behind its own mutex, with what can be read without
 //! locking it (spaces, counters, the fault state, the last step).
 
-use std::sync::atomic::{AtomicU32, AtomicU64};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64};
 use std::sync::Mutex;
 
 use serde::Serialize;
@@ -51,6 +51,9 @@ pub struct Slot {
     pub(super) steps: AtomicU64,
     pub(super) episodes: AtomicU64,
     pub(super) last_step: parking_lot::Mutex<Option<LastStep>>,
+    /// Whether the next reset's draw is made ([`sim::env::Env::reset_prepared`]), as of the
+    /// last guarded run.
+    pub(super) reset_prepared: AtomicBool,
 }
 
 /// What the last step of an environment reported, kept for watchers (the viewer's event
@@ -92,6 +95,7 @@ impl Slot {
             steps: AtomicU64::new(0),
             episodes: AtomicU64::new(1),
             last_step: parking_lot::Mutex::new(None),
+            reset_prepared: AtomicBool::new(false),
         }
     }
 

@@ -93,11 +93,25 @@ async fn step(
         let items = state
             .registry()
             .batch_step(caller, &ids, &actions, autoreset)?;
-        if binary_out {
+        let response = if binary_out {
             binary::encode_step_response(&items).map(binary_response)
         } else {
             Ok(Json(BatchStepResponse::new(&items, autoreset)).into_response())
+        };
+        if autoreset {
+            // Coming resets' draws, made now while the answer goes out and the client works
+            // (the same bits as drawing them at the reset): one job on the pool, so that the
+            // other cores stay free for the client beside it.
+            let due = state.registry().resets_to_prepare(caller, &ids);
+            if !due.is_empty() {
+                rayon::spawn(move || {
+                    for slot in &due {
+                        state.registry().prepare_reset(slot);
+                    }
+                });
+            }
         }
+        response
     })
     .await
 }

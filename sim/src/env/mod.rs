@@ -307,6 +307,20 @@ pub struct Env {
     /// Scratch: the simulation that a reset places target postures in to check that they can
     /// be held (made at the first reset that checks one).
     probe: Option<Box<Data>>,
+    /// The next reset's draw, made ahead by [`Env::prepare_reset`].
+    prepared: Option<PreparedDraw>,
+}
+
+/// A reset's target draw made ahead of the reset ([`Env::prepare_reset`]): valid for the reset
+/// that finds the random stream where the draw started.
+#[derive(Debug, Clone)]
+struct PreparedDraw {
+    /// The stream before the draw.
+    from: ChaCha8Rng,
+    /// The stream after it.
+    to: ChaCha8Rng,
+    /// What [`Task::draw_target`] gave.
+    drawn: (Target, Option<bool>),
 }
 
 impl Env {
@@ -398,6 +412,7 @@ impl Env {
             action_names,
             tracker: crate::fdat::Tracker::default(),
             probe: None,
+            prepared: None,
             model,
         };
         env.reset(seed, None)?;
@@ -472,11 +487,15 @@ impl Env {
         self.prev_excitation.iter_mut().for_each(|e| *e = 0.0);
         self.episode_steps = 0;
         self.tracker.reset();
+        let (drawn, known) = match self.prepared.take() {
+            Some(p) if p.from == self.rng => {
+                self.rng = p.to;
+                p.drawn
+            }
+            _ => self.draw_target(),
+        };
         let model = &self.model;
         let probe = (self.probe).get_or_insert_with(|| Box::new(Data::new_shared(model)));
-        let (drawn, known) = self
-            .task
-            .draw_target(model, &self.config, &mut self.rng, probe);
         let (chosen, holdable) = match target {
             None => (drawn, known),
             Some(t) => {
@@ -500,6 +519,37 @@ impl Env {
                 holdable,
             },
         ))
+    }
+
+    /// The task's target draw from the random stream (advancing it), with the probe.
+    fn draw_target(&mut self) -> (Target, Option<bool>) {
+        let model = &self.model;
+        let probe = (self.probe).get_or_insert_with(|| Box::new(Data::new_shared(model)));
+        self.task
+            .draw_target(model, &self.config, &mut self.rng, probe)
+    }
+
+    /// Make the next reset's target draw now (for the spine, the draw of a posture and the
+    /// check that the muscles can hold it, most of a reset's time), so that a reset that follows
+    /// without a seed takes it instead of drawing: a server does this in the time between
+    /// requests for an environment whose episode ends with its next step. The reset gives the
+    /// same bits either way: the draw depends only on the random stream, which steps do not
+    /// use, and it is taken only when the stream is where the draw started (a seeded reset
+    /// draws afresh). Nothing else changes.
+    pub fn prepare_reset(&mut self) {
+        if self.reset_prepared() {
+            return;
+        }
+        let from = self.rng.clone();
+        let drawn = self.draw_target();
+        let to = std::mem::replace(&mut self.rng, from.clone());
+        self.prepared = Some(PreparedDraw { from, to, drawn });
+    }
+
+    /// True when the next reset without a seed will take a draw made by
+    /// [`Env::prepare_reset`].
+    pub fn reset_prepared(&self) -> bool {
+        self.prepared.as_ref().is_some_and(|p| p.from == self.rng)
     }
 
     fn observe(&mut self) {
