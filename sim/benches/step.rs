@@ -94,6 +94,28 @@ fn bench_reset(c: &mut Criterion) {
             })
         });
     }
+    // The default draw again, as a server makes it: the draw made ahead (`Env::prepare_reset`,
+    // between requests) and the reset that takes it, timed apart (the stream going on).
+    let mut env = Env::new(model.clone(), EnvConfig::default(), Some(0)).expect("env");
+    c.bench_function("lumbar_spine_env_prepare_reset", |b| {
+        b.iter_batched_ref(
+            || env.clone(),
+            |env| env.prepare_reset(),
+            criterion::BatchSize::SmallInput,
+        )
+    });
+    c.bench_function("lumbar_spine_env_reset_prepared", |b| {
+        b.iter_batched_ref(
+            || {
+                env.reset(None, None).expect("reset");
+                let mut ahead = env.clone();
+                ahead.prepare_reset();
+                ahead
+            },
+            |ahead| ahead.reset(None, None).expect("reset"),
+            criterion::BatchSize::SmallInput,
+        )
+    });
 }
 
 criterion_group!(benches, bench_step, bench_fdat, bench_reset);
