@@ -167,7 +167,7 @@ impl Metrics {
             ),
             (
                 "artisynth_env_reset_draws_prepared_total",
-                "Reset target draws made ahead, between batch requests, for episodes about to end.",
+                "Reset target draws made ahead, between batch requests, for the coming resets.",
                 &stats.prepared_draws,
             ),
         ];

@@ -60,9 +60,10 @@ fn paths_and_speeds_inline(model: &Model, data: &mut Data) {
 fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
     let nv = model.nv();
     data.force_map.update(model, &data.poses);
-    // The generalized velocities (`qdot`), for the speeds.
-    let mut qdot = std::mem::take(&mut data.velocity);
+    // The generalized velocities (`qdot`), for the speeds (in the step's scratch vector).
+    let mut qdot = Vec::new();
     if SPEEDS {
+        qdot = std::mem::take(&mut data.velocity);
         gather_velocity(model, data, &mut qdot);
     }
     // Each per-muscle array walked in step (no index checks in the loop).
@@ -161,7 +162,9 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
             *speed = row_speed(row, *touched, &qdot);
         }
     }
-    data.velocity = qdot;
+    if SPEEDS {
+        data.velocity = qdot;
+    }
 }
 
 /// A muscle's lengthening speed `row . u` over its touched blocks only (the row is zero

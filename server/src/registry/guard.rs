@@ -115,9 +115,9 @@ impl Registry {
     /// Make the next reset's target draw of `slot`'s environment now ([`Env::prepare_reset`]),
     /// if nothing else holds the environment and it is not faulted: for the time between
     /// requests, so that the reset that ends its episode (an autoreset, or a reset without a
-    /// seed) takes the draw instead of making it. It waits for nothing (an environment in use is skipped),
-    /// does not mark the slot used, and changes no result. A panic faults the environment as any
-    /// other would.
+    /// seed) takes the draw instead of making it. It waits for nothing (an environment in use is
+    /// skipped), does not mark the slot used, and changes no result. A panic faults the
+    /// environment as any other would.
     pub fn prepare_reset(&self, slot: &Slot) {
         let Ok(env) = slot.env.try_lock() else {
             return;

@@ -532,7 +532,7 @@ impl Env {
     /// Make the next reset's target draw now (for the spine, the draw of a posture and the
     /// check that the muscles can hold it, most of a reset's time), so that a reset that follows
     /// without a seed takes it instead of drawing: a server does this in the time between
-    /// requests for an environment whose episode ends with its next step. The reset gives the
+    /// requests, for the environments nearest the end of their episode. The reset gives the
     /// same bits either way: the draw depends only on the random stream, which steps do not
     /// use, and it is taken only when the stream is where the draw started (a seeded reset
     /// draws afresh). Nothing else changes.
