@@ -245,6 +245,11 @@ def main() -> None:
     line(f"MyoSuite {args.myosuite_env}, gymnasium AsyncVectorEnv, {n} workers", "myoN", n, "oursN")
     print(f"\nratio against MuJoCo: {best['mj1'] / best['ours1']:.1f} on one core, "
           f"{best['mjN'] / best['oursN']:.1f} on {n} cores (goal: 20)")  # fmt: skip
+    # What a second core gives each simulator: where the machine's "cores" are hardware threads
+    # of one core (bench/shared_caches.sh tells), code that already keeps a core's units and
+    # caches busy gains less from its second thread than code that waits on latency.
+    print(f"{n} cores against one (control steps/s): this project {best['ours1'] / best['oursN']:.2f}x, "
+          f"MuJoCo {best['mj1'] / best['mjN']:.2f}x")  # fmt: skip
     # The machine's speed can change between repeats (a neighbour starts or stops): the ratio of
     # the two rows measured back to back in each repeat is steadier than the ratio of the bests.
     for label, ours, peer in (("one core", "ours1", "mj1"), (f"{n} cores", "oursN", "mjN")):
