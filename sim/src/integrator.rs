@@ -527,7 +527,15 @@ fn assemble_muscles_inline(
         .zip(data.muscle_stiffness.iter_mut())
         .zip(data.muscle_damping.iter_mut())
         .zip(data.muscle_weight.iter_mut());
-    for (((((((&v, &act), parts), &mask), row), stiffness), damping), weight) in muscles {
+    for (m, (((((((&v, &act), parts), &mask), row), stiffness), damping), weight)) in
+        muscles.enumerate()
+    {
+        // The rows come from the last step's forward stage: among many simulations stepped in
+        // turn they have left the caches since (crate::warm).
+        if let Some(&ahead) = data.touched.get(m + crate::warm::AHEAD) {
+            let start = (m + crate::warm::AHEAD) * nv;
+            crate::warm::row_blocks(&data.length_jacobian, start, ahead);
+        }
         let (t, t_l, t_v) = (parts.force(act), parts.force_dl(act), parts.force_dv(act));
         *stiffness = t_l;
         *damping = t_v;

@@ -46,6 +46,7 @@ pub mod passive;
 pub mod path;
 pub mod qp;
 pub mod statics;
+mod warm;
 pub mod wrap;
 
 pub use data::{Data, Divergence};
