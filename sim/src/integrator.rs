@@ -527,14 +527,15 @@ fn assemble_muscles_inline(
         .zip(data.muscle_stiffness.iter_mut())
         .zip(data.muscle_damping.iter_mut())
         .zip(data.muscle_weight.iter_mut());
+    let row_lines = &data.layout.row_lines;
     for (m, (((((((&v, &act), parts), &mask), row), stiffness), damping), weight)) in
         muscles.enumerate()
     {
         // The rows come from the last step's forward stage: among many simulations stepped in
         // turn they have left the caches since (crate::warm).
-        if let Some(&ahead) = data.touched.get(m + crate::warm::AHEAD) {
+        if let Some(at) = row_lines.get(m + crate::warm::AHEAD) {
             let start = (m + crate::warm::AHEAD) * nv;
-            crate::warm::row_blocks(&data.length_jacobian, start, ahead);
+            crate::warm::row_lines(&data.length_jacobian, start, at);
         }
         let (t, t_l, t_v) = (parts.force(act), parts.force_dl(act), parts.force_dv(act));
         *stiffness = t_l;

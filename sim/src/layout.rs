@@ -36,6 +36,10 @@ pub(crate) struct Layout {
     pub one_segment: OneSegmentMuscles,
     /// The muscles of each pair of reachable blocks, for the muscles' `J^T W J`.
     pub muscle_pairs: MusclePairs,
+    /// Per muscle, the entries of its Jacobian row whose lines are requested ahead of the
+    /// muscles' assembly ([`crate::warm`]): the first of its lowest reach block, the one eight
+    /// on (the next line; the last if that is nearer) and the last of its highest, `[n_muscles]`.
+    pub row_lines: Vec<[u32; 3]>,
 }
 
 impl Layout {
@@ -74,6 +78,7 @@ impl Layout {
         let reach: Vec<u64> = (0..nm).map(|m| crate::path::reach_mask(model, m)).collect();
         let one_segment = OneSegmentMuscles::new(&path_slot, &points_only, &straight_points);
         let muscle_pairs = MusclePairs::new(model, &reach);
+        let row_lines = reach.iter().map(|&r| crate::warm::reach_lines(r)).collect();
         Self {
             path_slot,
             reach,
@@ -81,6 +86,7 @@ impl Layout {
             straight_points,
             one_segment,
             muscle_pairs,
+            row_lines,
         }
     }
 

@@ -11,51 +11,67 @@
 /// How many muscles ahead of a loop the rows are requested.
 pub(crate) const AHEAD: usize = 8;
 
-/// Request, into the first-level cache, the lines of the blocks `6 k .. 6 k + 6` (k a set bit
-/// of `mask`) of the row that starts `start` entries into `jac`: the lines from the lowest
-/// block's first entry to the highest block's last (a muscle's blocks are its path's bodies,
-/// mostly neighbours). Elsewhere than x86-64 it does nothing.
+/// The entries of a row whose lines hold the blocks `6 k .. 6 k + 6` of `reach` (k a set bit,
+/// mostly one or two neighbouring bodies): the first of the lowest block, the one eight on (the
+/// next line; the last if that is nearer) and the last of the highest. Every line of a span of up
+/// to three lines (two neighbouring blocks are 96 bytes), the ends of a longer one. No blocks:
+/// the row's first entry.
+pub(crate) fn reach_lines(reach: u64) -> [u32; 3] {
+    if reach == 0 {
+        return [0; 3];
+    }
+    let first = 6 * reach.trailing_zeros();
+    let last = 6 * (63 - reach.leading_zeros()) + 5;
+    [first, (first + 8).min(last), last]
+}
+
+/// Request, into the first-level cache, the lines of entries `start + at[i]` of `jac` (a row's
+/// [`reach_lines`]); none when they run past its end. Elsewhere than x86-64 it does nothing.
 #[inline(always)]
-pub(crate) fn row_blocks(jac: &[f64], start: usize, mask: u64) {
+pub(crate) fn row_lines(jac: &[f64], start: usize, at: &[u32; 3]) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        let (base, len) = (jac.as_ptr(), jac.len());
-        let first = start.saturating_add(6 * mask.trailing_zeros() as usize);
-        if mask == 0 || first >= len {
+        // `at[2]` is the largest of the three.
+        if start.saturating_add(at[2] as usize) >= jac.len() {
             return;
         }
-        let high = 6 * (63 - mask.leading_zeros()) as usize + 5;
-        let last = start.saturating_add(high).min(len - 1);
-        // One request per line: from the first entry's, in steps of 64 bytes (eight entries), and
-        // the last entry's (which the steps may stop short of).
-        let mut at = first;
-        while at <= last {
+        let row = jac.as_ptr().wrapping_add(start);
+        for &k in at {
             // SAFETY: a prefetch is a hint: it reads nothing the program sees and never faults;
-            // the address lies within `jac` (at <= last < len).
-            unsafe { _mm_prefetch::<_MM_HINT_T0>(base.wrapping_add(at).cast()) };
-            at += 8;
+            // the address lies within `jac` (start + k <= start + at[2] < its length).
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(row.wrapping_add(k as usize).cast()) };
         }
-        // SAFETY: as above (last < len).
-        unsafe { _mm_prefetch::<_MM_HINT_T0>(base.wrapping_add(last).cast()) };
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = (jac, start, mask);
+    let _ = (jac, start, at);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// Rows and masks at and past the end of the Jacobian, and empty ones, are requests within
-    /// it or none: no index goes out of range (a debug build checks the arithmetic).
+    /// The entries span the reach blocks: the lowest's first, the next line's, the highest's
+    /// last.
+    #[test]
+    fn reach_lines_span_the_reach_blocks() {
+        assert_eq!(reach_lines(0b1), [0, 5, 5]);
+        assert_eq!(reach_lines(0b10), [6, 11, 11]);
+        assert_eq!(reach_lines(0b110), [6, 14, 17]);
+        assert_eq!(reach_lines(0b10001), [0, 8, 29]);
+        assert_eq!(reach_lines(0), [0, 0, 0]);
+    }
+
+    /// Rows at and past the end of the Jacobian, and an empty one, are requests within it or
+    /// none: no index goes out of range (a debug build checks the arithmetic).
     #[test]
     fn requests_stay_within_the_jacobian() {
         let jac = vec![0.0; 30 * 3];
         for start in [0, 30, 60, 84, 90, 1000, usize::MAX - 3] {
-            for mask in [0, 1, 0b11, 0b10001, 1 << 4, 1 << 63, u64::MAX] {
-                row_blocks(&jac, start, mask);
-                row_blocks(&[], start, mask);
+            for reach in [0, 1, 0b11, 0b10001, 1 << 4, 0b11111] {
+                let at = reach_lines(reach);
+                row_lines(&jac, start, &at);
+                row_lines(&[], start, &at);
             }
         }
     }
