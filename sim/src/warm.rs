@@ -1,12 +1,13 @@
 //! Cache warming: requests for the lines of a muscle's length-Jacobian row a few muscles before
-//! a loop over the muscles reaches it.
+//! the muscles' assembly (`integrator::assemble_muscles`) reaches it.
 //!
-//! A server steps many simulations in turn (a batch of 64 environments, say), so by the time one
-//! is stepped again the others have pushed its arrays out of the caches. Arrays read in order
-//! are fetched ahead by the processor itself; the blocks of the rows are not (each muscle's
-//! blocks lie where its path's bodies put them), and the loops that walk them waited on memory
-//! muscle after muscle (docs/benchmarks.md). The requests are hints only: a prefetch never
-//! faults and changes no value, so results are the same bits with or without them.
+//! A step assembles from the forward stage at the end of the last step. A server steps many
+//! simulations in turn (a batch of 64 environments, say), so by the time one is stepped again
+//! the others have pushed its arrays out of the caches. Arrays read in order are fetched ahead by
+//! the processor itself; the blocks of the rows are not (each muscle's blocks lie where its
+//! path's bodies put them), and the assembly waited on memory muscle after muscle
+//! (docs/benchmarks.md). The requests are hints only: a prefetch never faults and changes no
+//! value, so results are the same bits with or without them.
 
 /// How many muscles ahead of a loop the rows are requested.
 pub(crate) const AHEAD: usize = 8;
