@@ -17,8 +17,9 @@ for r in $(seq "$rounds"); do
   for swap in 0 1; do
     if [ "$swap" = 0 ]; then ca=$c0 cb=$c1; else ca=$c1 cb=$c0; fi
     taskset -c "$ca" "$a" bench-step --steps "$steps" >"$out/a" &
+    pid=$!
     taskset -c "$cb" "$b" bench-step --steps "$steps" >"$out/b"
-    wait
+    wait "$pid" # A's failure stops the script too
     ta=$(us "$out/a") tb=$(us "$out/b")
     ratio=$(awk -v a="$ta" -v b="$tb" 'BEGIN { printf "%.3f", b / a }')
     ratios+=("$ratio")

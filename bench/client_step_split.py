@@ -47,6 +47,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1500, help="steps (the first 100 are not counted)")
     parser.add_argument("--binary", help="server binary (default: launch_server()'s)")
     args = parser.parse_args()
+    if args.steps <= 100:
+        parser.error("--steps must be more than the 100 that are not counted")
     times: Times = {}
     # The module-level functions step_wait_batch calls, wrapped (restored below).
     codec_decode, concat = vector.decode_arrays, vector._concat  # type: ignore[attr-defined]

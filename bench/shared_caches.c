@@ -19,6 +19,9 @@ struct chase {
     pthread_barrier_t *start;
 };
 
+/* Where each chase leaves its last pointer, so that the compiler keeps the loads. */
+static volatile uint64_t sink;
+
 static double now(void) {
     struct timespec t;
     clock_gettime(CLOCK_MONOTONIC, &t);
@@ -56,7 +59,8 @@ static void *run(void *arg) {
     if (c->start) pthread_barrier_wait(c->start);
     double t0 = now();
     for (long i = 0; i < c->loads; i++) p = buf[p];
-    c->ns_per_load = (now() - t0) * 1e9 / c->loads + (p == 1 ? 1e-30 : 0.0);
+    c->ns_per_load = (now() - t0) * 1e9 / c->loads;
+    sink = p;
     free(buf);
     return NULL;
 }
