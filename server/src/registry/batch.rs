@@ -119,25 +119,38 @@ impl Registry {
 
     /// Which environments of `ids` (of `caller`) should draw their next reset ahead
     /// ([`Registry::prepare_reset`]) after a batch step: those not faulted whose draw is not made
-    /// yet, the episodes nearest their step limit first, as many as keep up with the batch's
-    /// resets (one per environment per episode: `ceil(n / max_steps) + 1` per batch), so that
-    /// the draws spread over the episode instead of all coming due at its last step (the
-    /// environments of a vector env end their episodes together). Unknown ids are left out.
+    /// yet, the episodes nearest their step limit first, and as few per batch as still have
+    /// every draw made a batch before its reset is due. The environment k-th nearest its limit
+    /// (1-based), `r` steps from it, needs k draws within the `r - 1` gaps between batches
+    /// left before the batch of its reset: the budget is the largest `ceil(k / (r - 1))`. So
+    /// the draws spread evenly over the episode (the environments of a vector env end their
+    /// episodes together) and each batch's share stays small enough to run while the client
+    /// works between batches (docs/benchmarks.md). Unknown ids are left out.
     pub fn resets_to_prepare(&self, caller: Caller, ids: &[u64]) -> Vec<Arc<Slot>> {
         use std::sync::atomic::Ordering::Relaxed;
-        let mut open: Vec<Arc<Slot>> = ids
+        let mut open: Vec<(u32, Arc<Slot>)> = ids
             .iter()
             .filter_map(|id| self.get_for(*id, caller).ok())
             .filter(|slot| !slot.reset_prepared.load(Relaxed) && slot.fault.lock().is_none())
+            .map(|slot| {
+                let left = slot
+                    .config
+                    .max_steps
+                    .max(1)
+                    .saturating_sub(slot.episode_step.load(Relaxed));
+                (left, slot)
+            })
             .collect();
-        let Some(steps) = open.iter().map(|s| s.config.max_steps.max(1)).min() else {
-            return open;
-        };
-        let budget = ids.len().div_ceil(steps as usize) + 1;
         // Nearest the limit first (a stable sort: ties keep the request's order).
-        open.sort_by_key(|slot| std::cmp::Reverse(slot.episode_step.load(Relaxed)));
+        open.sort_by_key(|(left, _)| *left);
+        let budget = open
+            .iter()
+            .enumerate()
+            .map(|(k, (left, _))| (k + 1).div_ceil(left.saturating_sub(1).max(1) as usize))
+            .max()
+            .unwrap_or(0);
         open.truncate(budget);
-        open
+        open.into_iter().map(|(_, slot)| slot).collect()
     }
 
     /// Reset many environments of `caller` in parallel; `seeds`, when given, has one entry (or
@@ -195,6 +208,55 @@ mod tests {
         assert!(a.fault().is_none());
     }
 
+    /// A vector env's environments end their episodes together: their draws spread over the
+    /// episode at the fewest per batch (here 64 in 29 gaps: 3, then 2), and every one is made
+    /// by the batch before the one that resets them.
+    #[test]
+    fn draws_of_environments_that_end_together_spread_over_the_episode() {
+        let reg = Registry::new(64, None);
+        let config = EnvConfig {
+            max_steps: 30,
+            ..EnvConfig::default()
+        };
+        let ids: Vec<u64> = (0..64u64)
+            .map(|seed| {
+                reg.create("point2point", Some(seed), Some(config.clone()))
+                    .expect("create")
+                    .id
+            })
+            .collect();
+        let slots: Vec<_> = ids
+            .iter()
+            .map(|id| reg.get_for(*id, Caller::ANONYMOUS).expect("slot"))
+            .collect();
+        let actions = Actions::Rows(vec![vec![0.0; 6]; 64]);
+        let mut per_batch = Vec::new();
+        for batch in 1..=60u32 {
+            let step_of_batch = (batch - 1) % 30 + 1;
+            if step_of_batch == 30 {
+                // The batch that ends every episode: every draw is ready for it.
+                assert!(
+                    slots.iter().all(|s| s.reset_prepared.load(Ordering::Relaxed)),
+                    "batch {batch}: a draw is missing"
+                );
+            }
+            let items = reg
+                .batch_step(Caller::ANONYMOUS, &ids, &actions, true)
+                .expect("step");
+            assert_eq!(items[0].reset.is_some(), step_of_batch == 30, "batch {batch}");
+            let due = reg.resets_to_prepare(Caller::ANONYMOUS, &ids);
+            for slot in &due {
+                reg.prepare_reset(slot);
+            }
+            per_batch.push(due.len());
+        }
+        // After the first batch: 64 draws over the 29 gaps before the episode's last batch.
+        let first_episode = &per_batch[..29];
+        assert_eq!(first_episode.iter().sum::<usize>(), 64, "{per_batch:?}");
+        assert_eq!(first_episode.iter().max(), Some(&3), "{per_batch:?}");
+        assert_eq!(per_batch[29..58].iter().sum::<usize>(), 64, "{per_batch:?}");
+    }
+
     /// Reset draws made ahead between batch steps (as the route does after each) leave every
     /// batch's transitions and autoresets the bits of a registry that draws at each reset; the
     /// environments nearest their step limit are drawn first, within the budget, and none twice.
@@ -245,7 +307,8 @@ mod tests {
                 assert_eq!(x.reset, y.reset, "batch {k}");
             }
             let due = ahead.resets_to_prepare(Caller::ANONYMOUS, &ids);
-            // ceil(5 / 4) + 1 = 3 at most, the nearest the limit first, none drawn already.
+            // The nearest the limit first, none drawn already, at most 3: the k-th nearest
+            // needs k draws in `left - 1` gaps (5 environments, at most 4 steps from the limit).
             assert!(due.len() <= 3, "batch {k}: {} due", due.len());
             let steps: Vec<u32> = due
                 .iter()
