@@ -60,13 +60,15 @@ pub struct Data {
     /// Force parts and derivatives at the current length and speed, `[n_muscles]` (written by
     /// `forward`).
     pub muscle_parts: Vec<crate::muscle::TendonParts>,
-    /// Path points, muscle `m` in `path_points[path_slots()[m]..path_slots()[m] + path_count[m]]`.
-    pub path_points: Vec<PathPoint>,
+    /// Room for one muscle's path points while the path stage takes its length and Jacobian
+    /// row (as many as the widest path slot). The points are not kept: written for every
+    /// muscle at every step and read back only by a state snapshot, they would be some 30 kB of
+    /// stores per step, out of the cache among many simulations stepped in turn
+    /// (docs/benchmarks.md); [`Data::muscle_path`] computes them again.
+    pub(crate) path_scratch: Vec<PathPoint>,
     /// The model's layout (path slots, reach masks, unpacked paths, pair lists), shared by the
     /// simulations of one model.
     pub(crate) layout: std::sync::Arc<crate::layout::Layout>,
-    /// Number of current path points per muscle, `[n_muscles]`.
-    pub path_count: Vec<usize>,
     /// Length Jacobian rows (d length / d generalized velocity), `[n_muscles * nv]` row-major.
     pub length_jacobian: Vec<f64>,
     /// Bit k set when muscle m's path touches dynamic body k, `[n_muscles]`.
@@ -131,7 +133,7 @@ impl Data {
         let nm = model.num_muscles();
         let nd = model.num_dynamic();
         let nv = model.nv();
-        let total = layout.path_slot[nm];
+        let widest = (layout.path_slot.windows(2).map(|w| w[1] - w[0]).max()).unwrap_or(0);
         let poses = reference_poses(model);
         let spring_states = (0..model.springs.name.len())
             .map(|s| crate::kinematics::SpringState::new(model, &poses, crate::model::SpringId(s)))
@@ -154,9 +156,8 @@ impl Data {
             muscle_passive_force: vec![0.0; nm],
             fiber_length: vec![0.0; nm],
             muscle_parts: vec![crate::muscle::TendonParts::default(); nm],
-            path_points: vec![PathPoint::default(); total],
+            path_scratch: vec![PathPoint::default(); widest],
             layout,
-            path_count: vec![0; nm],
             length_jacobian: vec![0.0; nm * nv],
             touched: vec![0; nm],
             spring_states,
@@ -257,16 +258,21 @@ impl Data {
         update_kinematic_bodies(model, &mut self.poses);
     }
 
-    /// First path slot of each muscle, `[n_muscles + 1]`: muscle m's current points are
-    /// `path_points[path_slots()[m]..][..path_count[m]]`.
+    /// First path slot of each muscle, `[n_muscles + 1]`: muscle m has at most
+    /// `path_slots()[m + 1] - path_slots()[m]` path points at any posture.
     pub fn path_slots(&self) -> &[usize] {
         &self.layout.path_slot
     }
 
-    /// Current world path points of muscle `m`.
-    pub fn muscle_path(&self, m: usize) -> &[PathPoint] {
-        let s = self.layout.path_slot[m];
-        &self.path_points[s..s + self.path_count[m]]
+    /// Current world path points of muscle `m` at the poses in `self.poses` (with the kinematic
+    /// bodies where the last forward stage put them): the points the path stage took its length
+    /// and Jacobian row from, computed again by the same function, so the same bits.
+    pub fn muscle_path(&self, model: &Model, m: usize) -> Vec<PathPoint> {
+        let (a, b) = (self.layout.path_slot[m], self.layout.path_slot[m + 1]);
+        let mut out = vec![PathPoint::default(); b - a];
+        let (n, _) = crate::path::compute_path(model, &self.poses, m, &mut out);
+        out.truncate(n);
+        out
     }
 
     /// True for a body kind that the dynamics moves.

@@ -70,9 +70,8 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
     let Data {
         poses,
         force_map,
-        path_points,
+        path_scratch,
         layout,
-        path_count,
         muscle_length,
         muscle_velocity,
         length_jacobian,
@@ -91,9 +90,6 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
     one_segment.update(
         poses,
         force_map,
-        path_slot,
-        path_points,
-        path_count,
         muscle_length,
         touched,
         length_jacobian,
@@ -107,13 +103,10 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
         .zip(one_segment.member.iter())
         .zip(touched.iter_mut())
         .zip(muscle_length.iter_mut())
-        .zip(path_count.iter_mut())
         .zip(length_jacobian.chunks_exact_mut(nv))
         .zip(muscle_velocity.iter_mut());
-    for (
-        m,
-        ((((((((slots, &reach), &straight), &grouped), touched), length), count), row), speed),
-    ) in muscles.enumerate()
+    for (m, (((((((slots, &reach), &straight), &grouped), touched), length), row), speed)) in
+        muscles.enumerate()
     {
         if grouped {
             continue;
@@ -121,7 +114,7 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
         let (start, end) = (slots[0], slots[1]);
         // Outside its reach the row is zero for good (never written).
         for_blocks(reach, |b| row[b..b + 6].fill(0.0));
-        let out = &mut path_points[start..end];
+        let out = &mut path_scratch[..end - start];
         if straight {
             *length = straight_path(
                 model,
@@ -131,7 +124,6 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
                 out,
                 row,
             );
-            *count = end - start;
             *touched = touched_blocks(reach, row);
             if SPEEDS {
                 *speed = row_speed(row, *touched, &qdot);
@@ -139,7 +131,6 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
             continue;
         }
         let (n_points, path_length) = compute_path(model, poses, m, out);
-        *count = n_points;
         *length = path_length;
         for pair in out[..n_points].windows(2) {
             let (a, b) = (&pair[0], &pair[1]);
@@ -350,6 +341,46 @@ mod tests {
             assert_eq!(bits(&data), bits(&portable), "step {s}");
             assert!(data.muscle_force.iter().any(|f| *f > 0.0));
         }
+    }
+
+    /// The path points a snapshot computes again ([`Data::muscle_path`]) are the ones the step
+    /// took its lengths from: along every muscle of points only (one-segment groups included),
+    /// their segments add up to the step's length bit for bit, and every muscle's path runs
+    /// from its first to its last point.
+    #[test]
+    fn paths_computed_again_give_the_steps_lengths() {
+        let model = crate::model::builtin::load("lumbar-spine").expect("model");
+        let params = crate::SimParams::with_timestep(model.timestep);
+        let mut data = Data::new(&model);
+        let nm = model.num_muscles();
+        for s in 0..15 {
+            let e: Vec<f64> = (0..nm)
+                .map(|m| ((m * 5 + s * 11) % 13) as f64 / 12.0)
+                .collect();
+            crate::step(&model, &params, &mut data, &e).expect("step");
+        }
+        let mut points_only = 0;
+        for m in 0..nm {
+            let path = data.muscle_path(&model, m);
+            let slots = data.path_slots()[m + 1] - data.path_slots()[m];
+            assert!(path.len() >= 2 && path.len() <= slots, "muscle {m}");
+            assert_eq!(path.last().map(|p| p.link), Some(Link::End), "muscle {m}");
+            if !data.layout.points_only[m] {
+                continue;
+            }
+            points_only += 1;
+            assert_eq!(path.len(), slots, "muscle {m}");
+            let mut length = 0.0;
+            for pair in path.windows(2) {
+                length += (pair[1].position - pair[0].position).norm();
+            }
+            assert_eq!(
+                length.to_bits(),
+                data.muscle_length[m].to_bits(),
+                "muscle {m}"
+            );
+        }
+        assert!(points_only > 150, "{points_only} muscles of points only");
     }
 
     /// The speeds taken beside the paths (`paths_and_speeds`, AVX and portable builds) are the

@@ -14,7 +14,6 @@ use crate::coords::{ForceMap, Target};
 use crate::forward::StraightPoint;
 use crate::kinematics::Pose;
 use crate::model::BodyId;
-use crate::path::{Link, PathPoint};
 
 /// Muscles per group.
 const LANES: usize = 4;
@@ -108,18 +107,15 @@ impl OneSegmentMuscles {
         Self { groups, member }
     }
 
-    /// Paths, lengths, touched masks and length Jacobian rows (`nv` wide; each muscle's row is
-    /// zero outside its moving body's block) of the grouped muscles, from `poses` and the
-    /// centres of mass of `force_map`.
+    /// Lengths, touched masks and length Jacobian rows (`nv` wide; each muscle's row is zero
+    /// outside its moving body's block) of the grouped muscles, from `poses` and the centres of
+    /// mass of `force_map` (the path points are not kept: [`crate::Data::muscle_path`]).
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     pub(crate) fn update(
         &self,
         poses: &[Pose],
         force_map: &ForceMap,
-        path_slot: &[usize],
-        path_points: &mut [PathPoint],
-        path_count: &mut [usize],
         muscle_length: &mut [f64],
         touched: &mut [u64],
         jacobian: &mut [f64],
@@ -138,28 +134,10 @@ impl OneSegmentMuscles {
             };
             #[cfg(not(target_arch = "x86_64"))]
             let lane_math = segment(g, fixed, moving, &com);
-            let Segment { x0, x1, n, f, t } = lane_math;
+            let Segment { n, f, t } = lane_math;
             let block = g.offset / 6;
             for l in 0..g.len {
                 let m = g.muscles[l];
-                let s = path_slot[m];
-                let (b0, b1) = if g.moving_first {
-                    (g.moving, g.fixed)
-                } else {
-                    (g.fixed, g.moving)
-                };
-                let at = |x: &[Lanes; 3]| Vector3::new(x[0][l], x[1][l], x[2][l]);
-                path_points[s] = PathPoint {
-                    position: at(&x0),
-                    body: b0,
-                    link: Link::Straight,
-                };
-                path_points[s + 1] = PathPoint {
-                    position: at(&x1),
-                    body: b1,
-                    link: Link::End,
-                };
-                path_count[m] = 2;
                 muscle_length[m] = 0.0 + n[l];
                 let row: &mut [f64; 6] = (&mut jacobian[m * nv + g.offset..m * nv + g.offset + 6])
                     .try_into()
@@ -189,11 +167,9 @@ impl OneSegmentMuscles {
     }
 }
 
-/// What a group's lanes compute: both ends, the length, and the moving end's row of the length
-/// Jacobian (force `f` along the segment and its moment `t` about the centre of mass).
+/// What a group's lanes compute: the length, and the moving end's row of the length Jacobian
+/// (force `f` along the segment and its moment `t` about the centre of mass).
 struct Segment {
-    x0: [Lanes; 3],
-    x1: [Lanes; 3],
     n: Lanes,
     f: [Lanes; 3],
     t: [Lanes; 3],
@@ -226,7 +202,7 @@ fn segment(g: &Group, fixed: &Pose, moving: &Pose, com: &Vector3<f64>) -> Segmen
         lanes(|l| rc[2][l] * f[0][l] - rc[0][l] * f[2][l]),
         lanes(|l| rc[0][l] * f[1][l] - rc[1][l] * f[0][l]),
     ];
-    Segment { x0, x1, n, f, t }
+    Segment { n, f, t }
 }
 
 /// [`segment`] with the four lanes in one AVX register: the same operations per lane.
@@ -273,8 +249,6 @@ unsafe fn segment_avx(g: &Group, fixed: &Pose, moving: &Pose, com: &Vector3<f64>
         out
     };
     Segment {
-        x0: x0.map(store),
-        x1: x1.map(store),
         n: store(n),
         f: f.map(store),
         t: t.map(store),
@@ -305,6 +279,7 @@ mod tests {
     use super::*;
     use crate::data::Data;
     use crate::forward::straight_path;
+    use crate::path::PathPoint;
 
     /// Every grouped muscle's path points, length, Jacobian row and touched mask equal, bit for
     /// bit, what the general pass over path points gives, at bent postures (and the portable
@@ -341,7 +316,7 @@ mod tests {
                     &mut out,
                     &mut row,
                 );
-                assert_eq!(data.muscle_path(m), &out[..], "muscle {m}");
+                assert_eq!(data.muscle_path(&model, m), out, "muscle {m}");
                 assert_eq!(
                     data.muscle_length[m].to_bits(),
                     length.to_bits(),
@@ -364,7 +339,6 @@ mod tests {
                     // SAFETY: the CPU supports AVX (checked just above).
                     let v = unsafe { segment_avx(g, fixed, moving, &com) };
                     let bits = |x: &[Lanes; 3]| x.map(|l| l.map(f64::to_bits));
-                    assert_eq!((bits(&p.x0), bits(&p.x1)), (bits(&v.x0), bits(&v.x1)));
                     assert_eq!((bits(&p.f), bits(&p.t)), (bits(&v.f), bits(&v.t)));
                     assert_eq!(p.n.map(f64::to_bits), v.n.map(f64::to_bits));
                 }

@@ -236,14 +236,20 @@ mod tests {
             if step_of_batch == 30 {
                 // The batch that ends every episode: every draw is ready for it.
                 assert!(
-                    slots.iter().all(|s| s.reset_prepared.load(Ordering::Relaxed)),
+                    slots
+                        .iter()
+                        .all(|s| s.reset_prepared.load(Ordering::Relaxed)),
                     "batch {batch}: a draw is missing"
                 );
             }
             let items = reg
                 .batch_step(Caller::ANONYMOUS, &ids, &actions, true)
                 .expect("step");
-            assert_eq!(items[0].reset.is_some(), step_of_batch == 30, "batch {batch}");
+            assert_eq!(
+                items[0].reset.is_some(),
+                step_of_batch == 30,
+                "batch {batch}"
+            );
             let due = reg.resets_to_prepare(Caller::ANONYMOUS, &ids);
             for slot in &due {
                 reg.prepare_reset(slot);

@@ -689,7 +689,7 @@ impl Env {
                 velocity: data.muscle_velocity[m],
                 force: data.muscle_force[m],
                 path: data
-                    .muscle_path(m)
+                    .muscle_path(model, m)
                     .iter()
                     .map(|p| [p.position.x, p.position.y, p.position.z])
                     .collect(),
