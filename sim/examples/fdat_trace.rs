@@ -47,7 +47,7 @@ fn main() {
         let e = by_group.entry(g).or_default();
         e.0 += 1;
         e.1 += d.activation[m];
-        e.2 += d.fiber_length[m];
+        e.2 += d.muscle_parts[m].fiber_length;
         if d.activation[m] > 0.95 {
             e.3 += 1;
         }

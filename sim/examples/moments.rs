@@ -29,7 +29,7 @@ fn main() {
     sim::passive::add_gravity(&model, &mut gravity);
     let mut muscles = vec![0.0; nv];
     for m in 0..model.num_muscles() {
-        let t = data.muscle_passive_force[m];
+        let t = data.muscle_parts[m].passive;
         for (q, j) in muscles
             .iter_mut()
             .zip(&data.length_jacobian[m * nv..(m + 1) * nv])

@@ -51,14 +51,9 @@ pub struct Data {
     pub muscle_velocity: Vec<f64>,
     /// Tendon force, N, `[n_muscles]` (written by `forward`).
     pub muscle_force: Vec<f64>,
-    /// Tendon force per unit activation, N, `[n_muscles]` (written by `forward`).
-    pub muscle_active_gain: Vec<f64>,
-    /// Passive tendon force, N, `[n_muscles]` (written by `forward`).
-    pub muscle_passive_force: Vec<f64>,
-    /// Normalized fiber length, `[n_muscles]` (written by `forward`).
-    pub fiber_length: Vec<f64>,
     /// Force parts and derivatives at the current length and speed, `[n_muscles]` (written by
-    /// `forward`).
+    /// `forward`): each muscle's tendon force per unit activation (`gain`), passive force
+    /// (`passive`), normalized fiber length (`fiber_length`) and their derivatives.
     pub muscle_parts: Vec<crate::muscle::TendonParts>,
     /// Room for one muscle's path points while the path stage takes its length and Jacobian
     /// row (as many as the widest path slot). The points are not kept: written for every
@@ -96,17 +91,9 @@ pub struct Data {
     pub(crate) force: Vec<f64>,
     /// Scratch: generalized velocities at the start of the step, `[nv]`.
     pub(crate) velocity: Vec<f64>,
-    /// Scratch: dQ/da per muscle is `-gain * J`; kept for FDAT, `[n_muscles]`.
-    pub(crate) muscle_stiffness: Vec<f64>,
     /// Scratch: each muscle's weight `h dT/dv + h^2 dT/dl` in the step's `J^T W J`,
     /// `[n_muscles]`.
     pub(crate) muscle_weight: Vec<f64>,
-    /// Scratch: dT/dv per muscle, `[n_muscles]`.
-    pub(crate) muscle_damping: Vec<f64>,
-    /// Activation decay factor c of the last step (a1 = e + (a0 - e) c), `[n_muscles]`.
-    pub activation_decay: Vec<f64>,
-    /// Activation at the start of the last step, `[n_muscles]`.
-    pub activation_prev: Vec<f64>,
     /// Scratch: poses for finite differences, `[n_bodies]`.
     pub(crate) fd_poses: Vec<Pose>,
     /// Scratch: the point-force map of the current poses (refreshed by `path_update`).
@@ -152,9 +139,6 @@ impl Data {
             muscle_length: vec![0.0; nm],
             muscle_velocity: vec![0.0; nm],
             muscle_force: vec![0.0; nm],
-            muscle_active_gain: vec![0.0; nm],
-            muscle_passive_force: vec![0.0; nm],
-            fiber_length: vec![0.0; nm],
             muscle_parts: vec![crate::muscle::TendonParts::default(); nm],
             path_scratch: vec![PathPoint::default(); widest],
             layout,
@@ -169,11 +153,7 @@ impl Data {
             rhs: vec![0.0; nv],
             force: vec![0.0; nv],
             velocity: vec![0.0; nv],
-            muscle_stiffness: vec![0.0; nm],
-            muscle_damping: vec![0.0; nm],
             muscle_weight: vec![0.0; nm],
-            activation_decay: vec![1.0; nm],
-            activation_prev: vec![0.0; nm],
         };
         crate::forward(model, &mut data);
         data
@@ -197,7 +177,6 @@ impl Data {
             .iter_mut()
             .for_each(|v| *v = Vector3::zeros());
         self.activation.iter_mut().for_each(|a| *a = 0.0);
-        self.activation_prev.iter_mut().for_each(|a| *a = 0.0);
         self.excitation.iter_mut().for_each(|a| *a = 0.0);
         self.time = 0.0;
         self.steps = 0;

@@ -295,16 +295,9 @@ fn muscle_forces_inline(model: &Model, data: &mut Data) {
             }
         }
     }
-    let outputs = (data.muscle_active_gain.iter_mut())
-        .zip(data.muscle_passive_force.iter_mut())
-        .zip(data.muscle_force.iter_mut())
-        .zip(data.fiber_length.iter_mut());
-    let inputs = data.muscle_parts.iter().zip(&data.activation);
-    for ((((gain, passive), force), fiber), (parts, &act)) in outputs.zip(inputs) {
-        *gain = parts.gain;
-        *passive = parts.passive;
+    let forces = data.muscle_force.iter_mut();
+    for (force, (parts, &act)) in forces.zip(data.muscle_parts.iter().zip(&data.activation)) {
         *force = parts.force(act);
-        *fiber = parts.fiber_length;
     }
 }
 
@@ -334,7 +327,7 @@ mod tests {
                 (d.muscle_velocity
                     .iter()
                     .chain(&d.muscle_force)
-                    .chain(&d.fiber_length))
+                    .chain(d.muscle_parts.iter().map(|p| &p.fiber_length)))
                 .map(|x| x.to_bits())
                 .collect::<Vec<_>>()
             };

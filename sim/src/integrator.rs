@@ -89,8 +89,6 @@ pub fn advance_activation(model: &Model, params: &SimParams, data: &mut Data) {
         debug_assert!((0.0..=1.0).contains(&e), "excitation {m} = {e}");
         let a0 = data.activation[m];
         let c = if e > a0 { rising } else { falling };
-        data.activation_prev[m] = a0;
-        data.activation_decay[m] = c;
         data.activation[m] = e + (a0 - e) * c;
     }
 }
@@ -524,13 +522,9 @@ fn assemble_muscles_inline(
         .zip(&data.muscle_parts)
         .zip(&data.touched)
         .zip(data.length_jacobian.chunks_exact(nv))
-        .zip(data.muscle_stiffness.iter_mut())
-        .zip(data.muscle_damping.iter_mut())
         .zip(data.muscle_weight.iter_mut());
     let row_lines = &data.layout.row_lines;
-    for (m, (((((((&v, &act), parts), &mask), row), stiffness), damping), weight)) in
-        muscles.enumerate()
-    {
+    for (m, (((((&v, &act), parts), &mask), row), weight)) in muscles.enumerate() {
         // The rows come from the last step's forward stage: among many simulations stepped in
         // turn they have left the caches since (crate::warm).
         if let Some(at) = row_lines.get(m + crate::warm::AHEAD) {
@@ -538,8 +532,6 @@ fn assemble_muscles_inline(
             crate::warm::row_lines(&data.length_jacobian, start, at);
         }
         let (t, t_l, t_v) = (parts.force(act), parts.force_dl(act), parts.force_dv(act));
-        *stiffness = t_l;
-        *damping = t_v;
         *weight = h * t_v + h * h * t_l;
         let extra = -h * h * t_l * v;
         let mut mi = mask;

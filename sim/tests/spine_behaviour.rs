@@ -42,7 +42,7 @@ fn run(model: &Model, e: &[f64], seconds: f64) -> [f64; 3] {
         let info = sim::step(model, &params, &mut data, e).expect("valid excitation");
         assert!(info.divergence.is_none(), "diverged: {:?}", info.divergence);
         for m in 0..model.num_muscles() {
-            let active = data.muscle_force[m] - data.muscle_passive_force[m];
+            let active = data.muscle_force[m] - data.muscle_parts[m].passive;
             let ceiling = model.muscles.max_force[m] * sim::muscle::FV_CEILING;
             assert!(
                 active <= ceiling * (1.0 + 1e-12),

@@ -36,7 +36,7 @@ fn compliant_tendon_steps_and_its_forces_are_the_equilibriums() {
         let eq = sim::muscle::compliant_tendon_force(&p, data.muscle_length[m], data.activation[m]);
         worst = worst.max((data.muscle_force[m] - eq.force).abs() / p.max_force);
         assert!(
-            data.fiber_length[m]
+            data.muscle_parts[m].fiber_length
                 <= sim::muscle::tendon_force(&p, data.muscle_length[m], 0.0).fiber_length + 1e-12
         );
     }
