@@ -74,16 +74,11 @@ pub struct Data {
     /// The muscles' scales for the force functions (from the model's constants).
     pub(crate) muscle_scales: crate::muscle::MuscleScales,
 
-    /// Scratch: FDAT's copy of the system, `[nv * nv]`, factored in place by its linearization
-    /// (`fdat::linearize`); a step does not touch it.
+    /// Scratch: FDAT's copy of the step's system, `[nv * nv]`, factored in place by its
+    /// linearization (`fdat::linearize`). A step assembles and factors its own system in the
+    /// stepping thread's scratch (`integrator`), not here.
     pub(crate) system: Vec<f64>,
-    /// Scratch: the step's system matrix, assembled with rows padded to a multiple of four
-    /// (`integrator::system_stride`) and factored in place, `[nv * padded_stride(nv)]`
-    /// (padding columns zero).
-    pub(crate) system_padded: Vec<f64>,
-    /// Scratch: the pivot rows of the padded factorization, `[2 padded_stride(nv)]`.
-    pub(crate) pivot_row: Vec<f64>,
-    /// Scratch: LU pivots, `[nv]`.
+    /// Scratch: the LU pivots of `system`, `[nv]`.
     pub(crate) pivots: Vec<usize>,
     /// Scratch: right-hand side / solution, `[nv]`.
     pub(crate) rhs: Vec<f64>,
@@ -91,9 +86,6 @@ pub struct Data {
     pub(crate) force: Vec<f64>,
     /// Scratch: generalized velocities at the start of the step, `[nv]`.
     pub(crate) velocity: Vec<f64>,
-    /// Scratch: each muscle's weight `h dT/dv + h^2 dT/dl` in the step's `J^T W J`,
-    /// `[n_muscles]`.
-    pub(crate) muscle_weight: Vec<f64>,
     /// Scratch: poses for finite differences, `[n_bodies]`.
     pub(crate) fd_poses: Vec<Pose>,
     /// Scratch: the point-force map of the current poses (refreshed by `path_update`).
@@ -147,13 +139,10 @@ impl Data {
             spring_states,
             muscle_scales: crate::muscle::MuscleScales::new(&crate::forward::muscle_arrays(model)),
             system: vec![0.0; nv * nv],
-            system_padded: vec![0.0; nv * crate::linalg::padded_stride(nv)],
-            pivot_row: vec![0.0; 2 * crate::linalg::padded_stride(nv)],
             pivots: vec![0; nv],
             rhs: vec![0.0; nv],
             force: vec![0.0; nv],
             velocity: vec![0.0; nv],
-            muscle_weight: vec![0.0; nm],
         };
         crate::forward(model, &mut data);
         data

@@ -93,14 +93,66 @@ pub fn advance_activation(model: &Model, params: &SimParams, data: &mut Data) {
     }
 }
 
-/// Assemble the step's linear system `A du = b` into `data.system_padded` (rows
-/// [`system_stride`] apart, the padding columns zero: what [`lu_factor_padded`] factors) and
-/// `data.rhs` (the activations must already be advanced). `data.velocity` holds u0 afterwards.
+/// The step's linear system while it is assembled, factored and solved: scratch of the thread
+/// that steps, not of the simulation. The matrix is assembled afresh at every step, so a copy
+/// per simulation would only cost, among many simulations stepped in turn, its 120 cache lines
+/// fetched for the zero fill and written back later; one per thread stays in the cache
+/// (docs/benchmarks.md).
+#[derive(Debug, Default)]
+struct StepSystem {
+    /// `A`, rows [`system_stride`] apart, the padding columns zero (what [`lu_factor_padded`]
+    /// factors), then its factors.
+    a: Vec<f64>,
+    /// The factorization's row pivots, `[nv]`.
+    pivots: Vec<usize>,
+    /// The factorization's copy of its pivot rows, `[2 stride]`.
+    pivot_row: Vec<f64>,
+    /// Each muscle's weight `h dT/dv + h^2 dT/dl` in `J^T W J`, `[n_muscles]`.
+    weight: Vec<f64>,
+}
+
+impl StepSystem {
+    /// Sized for a model with `nv` velocities and `nm` muscles.
+    fn fit(&mut self, nv: usize, nm: usize) {
+        let stride = system_stride(nv);
+        self.a.resize(nv * stride, 0.0);
+        self.pivots.resize(nv, 0);
+        self.pivot_row.resize(2 * stride, 0.0);
+        self.weight.resize(nm, 0.0);
+    }
+}
+
+thread_local! {
+    /// This thread's [`StepSystem`] (each step borrows it for its assembly and solve).
+    static STEP_SYSTEM: std::cell::RefCell<StepSystem> = std::cell::RefCell::new(StepSystem::default());
+}
+
+/// Assemble the step's linear system `A du = b` into `data.system` (`nv x nv`, row-major) and
+/// `data.rhs` (the activations must already be advanced), as the step assembles it (FDAT's
+/// linearization). `data.velocity` holds u0 afterwards.
 pub fn assemble(model: &Model, params: &SimParams, data: &mut Data) {
+    let nv = model.nv();
+    let stride = system_stride(nv);
+    STEP_SYSTEM.with_borrow_mut(|sys| {
+        sys.fit(nv, model.num_muscles());
+        assemble_system(model, params, data, sys);
+        for (dst, src) in data
+            .system
+            .chunks_exact_mut(nv)
+            .zip(sys.a.chunks_exact(stride))
+        {
+            dst.copy_from_slice(&src[..nv]);
+        }
+    });
+}
+
+/// [`assemble`] into `sys` (the matrix padded, [`system_stride`]).
+#[inline(never)]
+fn assemble_system(model: &Model, params: &SimParams, data: &mut Data, sys: &mut StepSystem) {
     let h = params.timestep;
     let mut u0 = std::mem::take(&mut data.velocity);
     gather_velocity(model, data, &mut u0);
-    let mut a = std::mem::take(&mut data.system_padded);
+    let a = &mut sys.a;
     let mut q = std::mem::take(&mut data.force);
     let mut rhs = std::mem::take(&mut data.rhs);
     a.iter_mut().for_each(|x| *x = 0.0);
@@ -111,16 +163,15 @@ pub fn assemble(model: &Model, params: &SimParams, data: &mut Data) {
         *st = SpringState::new(model, &data.poses, SpringId(s));
     }
 
-    assemble_mass(model, data, &mut a);
+    assemble_mass(model, data, a);
     add_explicit_forces(model, data, &mut q);
-    assemble_spring_damping(model, h, data, &u0, &mut a, &mut q);
-    assemble_elastic_stiffness(model, params, data, &u0, &mut a, &mut rhs);
-    assemble_muscles(model, h, data, &mut a, &mut q, &mut rhs);
+    assemble_spring_damping(model, h, data, &u0, a, &mut q);
+    assemble_elastic_stiffness(model, params, data, &u0, a, &mut rhs);
+    assemble_muscles(model, h, data, &mut sys.weight, a, &mut q, &mut rhs);
 
     for (r, qv) in rhs.iter_mut().zip(q.iter()) {
         *r += h * qv;
     }
-    data.system_padded = a;
     data.force = q;
     data.rhs = rhs;
     data.velocity = u0;
@@ -440,7 +491,8 @@ fn assemble_elastic_stiffness_fd(
 fn assemble_muscles(
     model: &Model,
     h: f64,
-    data: &mut Data,
+    data: &Data,
+    weight: &mut [f64],
     a: &mut [f64],
     q: &mut [f64],
     rhs: &mut [f64],
@@ -448,10 +500,10 @@ fn assemble_muscles(
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx") {
         // SAFETY: the CPU supports AVX (checked just above).
-        unsafe { assemble_muscles_avx(model, h, data, a, q, rhs) };
+        unsafe { assemble_muscles_avx(model, h, data, weight, a, q, rhs) };
         return;
     }
-    assemble_muscles_inline(model, h, data, a, q, rhs, pair_block);
+    assemble_muscles_inline(model, h, data, weight, a, q, rhs, pair_block);
 }
 
 /// [`assemble_muscles`] built for AVX: the same separate multiplies and adds, so the same bits.
@@ -460,7 +512,8 @@ fn assemble_muscles(
 unsafe fn assemble_muscles_avx(
     model: &Model,
     h: f64,
-    data: &mut Data,
+    data: &Data,
+    weight: &mut [f64],
     a: &mut [f64],
     q: &mut [f64],
     rhs: &mut [f64],
@@ -469,7 +522,7 @@ unsafe fn assemble_muscles_avx(
     let kernel = |j: &[f64], nv, list: &[usize], w: &[f64], oi, oj| unsafe {
         pair_block_avx(j, nv, list, w, oi, oj)
     };
-    assemble_muscles_inline(model, h, data, a, q, rhs, kernel);
+    assemble_muscles_inline(model, h, data, weight, a, q, rhs, kernel);
 }
 
 /// The muscles of each pair of blocks their rows can touch ([`crate::path::reach_mask`]), for
@@ -504,11 +557,13 @@ impl MusclePairs {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn assemble_muscles_inline(
     model: &Model,
     h: f64,
-    data: &mut Data,
+    data: &Data,
+    weights: &mut [f64],
     a: &mut [f64],
     q: &mut [f64],
     rhs: &mut [f64],
@@ -522,7 +577,7 @@ fn assemble_muscles_inline(
         .zip(&data.muscle_parts)
         .zip(&data.touched)
         .zip(data.length_jacobian.chunks_exact(nv))
-        .zip(data.muscle_weight.iter_mut());
+        .zip(weights.iter_mut());
     let row_lines = &data.layout.row_lines;
     for (m, (((((&v, &act), parts), &mask), row), weight)) in muscles.enumerate() {
         // The rows come from the last step's forward stage: among many simulations stepped in
@@ -557,7 +612,7 @@ fn assemble_muscles_inline(
                 continue;
             }
             let (oi, oj) = (6 * bi, 6 * bj);
-            let acc = pair_block(&data.length_jacobian, nv, list, &data.muscle_weight, oi, oj);
+            let acc = pair_block(&data.length_jacobian, nv, list, weights, oi, oj);
             if bi == bj {
                 // The upper triangle, mirrored: the block stays exactly symmetric.
                 for k in 0..6 {
@@ -729,19 +784,6 @@ pub(crate) fn block6(row: &[f64], b: usize) -> [f64; 6] {
     out
 }
 
-/// Factor the assembled system in place (`data.system_padded`, [`system_stride`]) with
-/// [`lu_factor_padded`] (the same bits as [`crate::linalg::lu_factor`] of the unpadded matrix).
-#[inline(never)]
-fn lu_factor_step(data: &mut Data, nv: usize) -> bool {
-    lu_factor_padded(
-        &mut data.system_padded,
-        nv,
-        system_stride(nv),
-        &mut data.pivots,
-        &mut data.pivot_row,
-    )
-}
-
 /// Position-dependent forces that involve `body`: the springs attached to it and the loads on it.
 fn elastic_forces_on(model: &Model, poses: &[Pose], body: BodyId, q: &mut [f64]) {
     q.iter_mut().for_each(|x| *x = 0.0);
@@ -832,20 +874,27 @@ pub fn step_in_range(model: &Model, params: &SimParams, data: &mut Data) -> Opti
         return data.divergence;
     }
     advance_activation(model, params, data);
-    assemble(model, params, data);
     let nv = model.nv();
-    let ok = lu_factor_step(data, nv);
-    if !ok {
+    let solved = STEP_SYSTEM.with_borrow_mut(|sys| {
+        sys.fit(nv, model.num_muscles());
+        assemble_system(model, params, data, sys);
+        let stride = system_stride(nv);
+        let StepSystem {
+            a,
+            pivots,
+            pivot_row,
+            ..
+        } = sys;
+        let ok = lu_factor_padded(a, nv, stride, pivots, pivot_row);
+        if ok {
+            lu_solve_padded(a, nv, stride, pivots, &mut data.rhs);
+        }
+        ok
+    });
+    if !solved {
         data.divergence = Some(Divergence::Singular);
         return data.divergence;
     }
-    lu_solve_padded(
-        &data.system_padded,
-        nv,
-        system_stride(nv),
-        &data.pivots,
-        &mut data.rhs,
-    );
     let mut u1 = std::mem::take(&mut data.rhs);
     for (x, u) in u1.iter_mut().zip(data.velocity.iter()) {
         *x += u;
@@ -899,14 +948,11 @@ mod tests {
             let stride = system_stride(nv);
             let mut b1: Vec<f64> = (0..nv).map(|i| (i as f64 * 0.37).sin()).collect();
             let mut b2 = b1.clone();
-            crate::linalg::lu_solve_padded(&data.system_padded, nv, stride, &data.pivots, &mut b1);
-            crate::linalg::lu_solve_padded_portable(
-                &data.system_padded,
-                nv,
-                stride,
-                &data.pivots,
-                &mut b2,
-            );
+            // (The thread's system holds the factors of the step just taken.)
+            STEP_SYSTEM.with_borrow(|sys| {
+                crate::linalg::lu_solve_padded(&sys.a, nv, stride, &sys.pivots, &mut b1);
+                crate::linalg::lu_solve_padded_portable(&sys.a, nv, stride, &sys.pivots, &mut b2);
+            });
             assert_eq!(bits(&b1), bits(&b2), "solve");
             assert!(b1.iter().all(|x| x.is_finite()));
         }
@@ -935,7 +981,8 @@ mod tests {
             }
             let sa = system_stride(nv);
             let (mut a, mut q, mut rhs) = (vec![0.0; nv * sa], vec![0.0; nv], vec![0.0; nv]);
-            assemble_muscles(&model, h, &mut data, &mut a, &mut q, &mut rhs);
+            let mut weight = vec![0.0; nm];
+            assemble_muscles(&model, h, &data, &mut weight, &mut a, &mut q, &mut rhs);
             let mut dense = vec![0.0; nv * nv];
             let mut scale = 0.0f64;
             for m in 0..nm {

@@ -84,17 +84,9 @@ pub fn linearize(
     let a0 = data.activation.clone();
     let a1_min: Vec<f64> = (0..nm).map(|m| a0[m] * decay[m].1).collect();
     let a1_max: Vec<f64> = (0..nm).map(|m| 1.0 + (a0[m] - 1.0) * decay[m].0).collect();
-    // Assembled at a1 = a0 (the state's activations).
+    // Assembled at a1 = a0 (the state's activations), into the unpadded `data.system` that this
+    // linearization factors (the same values as the step's matrix).
     assemble(model, params, data);
-    // The unpadded copy that this linearization factors (the same values as the step's matrix).
-    let stride = crate::integrator::system_stride(nv);
-    for (dst, src) in data
-        .system
-        .chunks_exact_mut(nv)
-        .zip(data.system_padded.chunks_exact(stride))
-    {
-        dst.copy_from_slice(&src[..nv]);
-    }
     if !lu_factor(&mut data.system, nv, &mut data.pivots) {
         return None;
     }
