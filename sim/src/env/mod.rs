@@ -292,8 +292,9 @@ pub struct Env {
     task: Box<dyn Task>,
     rng: ChaCha8Rng,
     last_seed: Option<u64>,
+    /// The excitations of the action being stepped; after the step, those of the step before
+    /// (the last step's are in `data.excitation`: the two swap at each step).
     excitation: Vec<f64>,
-    prev_excitation: Vec<f64>,
     episode_steps: u32,
     observation: Vec<f32>,
     observation_space: BoxSpace,
@@ -403,7 +404,6 @@ impl Env {
             rng: ChaCha8Rng::seed_from_u64(seed.unwrap_or(0)),
             last_seed: seed,
             excitation: vec![0.0; nm],
-            prev_excitation: vec![0.0; nm],
             episode_steps: 0,
             observation: Vec::new(),
             observation_space,
@@ -462,7 +462,7 @@ impl Env {
     }
     /// Fascicle excitations of the last step.
     pub fn excitation(&self) -> &[f64] {
-        &self.excitation
+        &self.data.excitation
     }
     /// The current observation.
     pub fn observation(&self) -> &[f32] {
@@ -484,7 +484,6 @@ impl Env {
         self.last_seed = seed;
         self.data.reset(&self.model);
         self.excitation.iter_mut().for_each(|e| *e = 0.0);
-        self.prev_excitation.iter_mut().for_each(|e| *e = 0.0);
         self.episode_steps = 0;
         self.tracker.reset();
         let (drawn, known) = match self.prepared.take() {
@@ -605,8 +604,10 @@ impl Env {
 
     /// One step with `self.excitation` (checked and in [0, 1]) and the task's report.
     fn step_excitations(&mut self, clipped: usize) -> Transition {
+        // The new excitations become the simulation's (also when it has diverged and does not
+        // step: they are the last action's), the last step's stay for the reward's change term.
+        std::mem::swap(&mut self.excitation, &mut self.data.excitation);
         if self.data.divergence.is_none() {
-            self.data.excitation.copy_from_slice(&self.excitation);
             crate::integrator::step_in_range(&self.model, &self.params, &mut self.data);
             self.episode_steps += 1;
         }
@@ -618,8 +619,8 @@ impl Env {
             cfg.tracking_penalty,
             self.task.reward_distance(&self.data, cfg),
             cfg.delta_t,
+            &self.data.excitation,
             &self.excitation,
-            &self.prev_excitation,
             if success { cfg.bonus } else { 0.0 },
         );
         let mut reward = reward(&terms, &cfg.weights);
@@ -631,7 +632,6 @@ impl Env {
         if fault.is_none() {
             self.observe();
         }
-        self.prev_excitation.copy_from_slice(&self.excitation);
         let fin = |x: f64| if x.is_finite() { x } else { 0.0 };
         Transition {
             observation: self.observation.clone(),
@@ -683,7 +683,7 @@ impl Env {
                 name: model.muscles.name[m].clone(),
                 group: model.groups[model.muscles.group[m]].name.clone(),
                 side: model.muscles.side[m],
-                excitation: self.excitation[m],
+                excitation: data.excitation[m],
                 activation: data.activation[m],
                 length: data.muscle_length[m],
                 velocity: data.muscle_velocity[m],
