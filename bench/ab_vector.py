@@ -72,7 +72,8 @@ def main() -> None:
                 got[k] = rate(envs[k], actions, args.seconds)
             ratios.append(got[1] / got[0])
             print(f"round {r + 1}: A {got[0]:,.0f}  B {got[1]:,.0f} env-steps/s  B/A {ratios[-1]:.3f}", flush=True)
-    print(f"B/A median {statistics.median(ratios):.3f} (range {min(ratios):.3f}-{max(ratios):.3f}, {len(ratios)} rounds)")
+    low, high = min(ratios), max(ratios)
+    print(f"B/A median {statistics.median(ratios):.3f} (range {low:.3f}-{high:.3f}, {len(ratios)} rounds)")
 
 
 if __name__ == "__main__":
