@@ -772,7 +772,7 @@ components:
             w_u: { type: number, minimum: 0, maximum: 1000000, default: 1.0 }
             w_d: { type: number, minimum: 0, maximum: 1000000, default: 0.001 }
             w_r: { type: number, minimum: 0, maximum: 1000000, default: 0.01 }
-        delta_t: { type: number, exclusiveMinimum: 0, maximum: 1000, default: 0.005, description: "Delta_t of phi_u = d^2 / (2 Delta_t), s (task v0: 1.0; 0.01 until 2026-12-16)." }
+        delta_t: { type: number, minimum: 0.000001, maximum: 1000, default: 0.005, description: "Delta_t of phi_u = d^2 / (2 Delta_t), s (task v0: 1.0; 0.01 until 2026-12-16)." }
         tracking_scale: { enum: [degrees, literal], default: degrees, description: "degrees: d in degrees, FDAT minimizes the reward's own terms; literal (task v0): d in radians, ArtiSynth's FDAT QP (docs/model.md)." }
         tracking_penalty: { enum: [squared, linear, log], default: squared, description: "Form of the reward's distance term: squared, the paper's phi_u = d^2 / (2 delta_t); linear, phi_u = |d|; log, phi_u = ln(1 + |d|) (linear and log are training options; FDAT's QP keeps the squared form; docs/model.md)." }
         target_range:

@@ -555,6 +555,35 @@ async fn the_fdat_controller_steps_an_env() {
     )
     .await
     .problem(422, Some("controller"));
+    // A delta_t so small that FDAT's tracking weight would overflow is refused, naming it; at the
+    // smallest accepted, with the largest weights, FDAT still answers 200 (not a 500).
+    call(
+        &app,
+        "POST",
+        "/envs",
+        Some(json!({"model": "lumbar-spine", "config": {"delta_t": 1e-300}})),
+    )
+    .await
+    .problem(422, Some("config.delta_t"));
+    let extreme = json!({"delta_t": 1e-6, "weights": {"w_u": 1e6, "w_d": 0, "w_r": 0},
+        "fdat": {"tau": 10.0}});
+    let id = create(
+        &app,
+        json!({"model": "lumbar-spine", "seed": 1, "config": extreme}),
+    )
+    .await;
+    let r = call(
+        &app,
+        "POST",
+        &format!("/envs/{id}/step"),
+        Some(json!({"controller": "fdat"})),
+    )
+    .await;
+    assert!(
+        r.status.as_u16() == 200 || r.status.as_u16() == 422,
+        "{}",
+        r.status
+    );
 }
 
 #[tokio::test]

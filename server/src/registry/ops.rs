@@ -12,14 +12,27 @@ use super::guard::{panic_message, WhenFaulted};
 use super::{LastStep, Registry, Slot};
 use crate::error::ApiError;
 
-/// The 422 of FDAT on a diverged simulation.
+/// The answer to an FDAT error: a 422 naming what to change (a diverged simulation, coefficients
+/// that overflow, a QP without a solution).
 fn fdat_error(id: u64, e: FdatError) -> ApiError {
     match e {
         FdatError::Singular => ApiError::unprocessable(
             "controller",
             "fdat: the simulation is diverged (its linear system is singular); reset first",
         ),
-        e @ FdatError::Qp(_) => ApiError::internal(format!("fdat on env {id}: {e}")),
+        e @ FdatError::NonFinite(_) => ApiError::unprocessable(
+            "config.delta_t",
+            format!("fdat: {e} (a larger delta_t, or smaller fdat weights, keep them finite)"),
+        ),
+        // The QP's inputs come from the config's weights and the state: one it cannot solve is
+        // an answer about them, not a server fault.
+        e @ FdatError::Qp(_) => {
+            tracing::warn!("fdat on env {id}: {e}");
+            ApiError::unprocessable(
+                "controller",
+                format!("fdat: no solution at this state and config ({e})"),
+            )
+        }
     }
 }
 

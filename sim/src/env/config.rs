@@ -331,9 +331,9 @@ impl EnvConfig {
             )?;
         }
         check(
-            self.delta_t.is_finite() && self.delta_t > 0.0 && self.delta_t <= 1e3,
+            self.delta_t.is_finite() && (1e-6..=1e3).contains(&self.delta_t),
             "delta_t",
-            "must be in (0, 1000] s",
+            "must be in [1e-6, 1000] s (FDAT's tracking weight grows as 1 / delta_t)",
         )?;
         range(
             self.target_range.flexion_deg,

@@ -69,6 +69,11 @@ pub enum FdatError {
     /// The implicit system was singular at this state (a diverged simulation).
     #[error("the step's linear system is singular at this state")]
     Singular,
+    /// The QP's coefficients are not finite: the FDAT weights of the config overflow at this
+    /// state (e.g. a `delta_t` so small that the tracking weight `w_u tau^2 / (2 delta_t)` is
+    /// infinite).
+    #[error("the QP's coefficients are not finite ({0}): the config's FDAT weights overflow")]
+    NonFinite(&'static str),
     /// The QP solver rejected the problem.
     #[error("QP: {0}")]
     Qp(String),
@@ -120,6 +125,15 @@ impl Tracker {
         let reg = (s.change + s.effort).max(1e-12);
         let d = DVector::from_element(n, 2.0 * reg);
         let g = -(a.transpose() * &resid) * (2.0 * s.tracking) - &a0 * (2.0 * s.change);
+        if !(crate::linalg::all_finite(&lin.hv) && crate::linalg::all_finite(&lin.base)) {
+            return Err(FdatError::Singular); // a state the step cannot go on from
+        }
+        if !(s.tracking.is_finite() && s.change.is_finite() && s.effort.is_finite()) {
+            return Err(FdatError::NonFinite("weights"));
+        }
+        if !crate::linalg::all_finite(g.as_slice()) {
+            return Err(FdatError::NonFinite("linear term"));
+        }
         let lo = DVector::from_column_slice(&lin.a1_min);
         let hi = DVector::from_column_slice(&lin.a1_max);
         let qp_start = Instant::now();
