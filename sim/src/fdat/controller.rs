@@ -30,7 +30,7 @@ use super::approach::{Approach, ApproachStart};
 use super::linearize::{linearize, Linearization, LinearizeScratch};
 use crate::data::Data;
 use crate::model::{BodyId, Model};
-use crate::qp::{solve_low_rank, LowRankWeight, QpOptions, VarState};
+use crate::qp::{solve_low_rank, LowRankWeight, QpError, QpOptions, VarState};
 use crate::SimParams;
 
 /// FDAT's time constant and the coefficients of its QP.
@@ -72,7 +72,7 @@ pub enum FdatError {
     /// The QP's coefficients are not finite: the FDAT weights of the config overflow at this
     /// state (e.g. a `delta_t` so small that the tracking weight `w_u tau^2 / (2 delta_t)` is
     /// infinite).
-    #[error("the QP's coefficients are not finite ({0}): the config's FDAT weights overflow")]
+    #[error("the QP's coefficients are not finite (its {0}): the config's FDAT weights overflow")]
     NonFinite(&'static str),
     /// The QP solver rejected the problem.
     #[error("QP: {0}")]
@@ -115,6 +115,9 @@ impl Tracker {
         let start = Instant::now();
         let lin =
             linearize(model, params, data, rows, &mut self.scratch).ok_or(FdatError::Singular)?;
+        if !(crate::linalg::all_finite(&lin.hv) && crate::linalg::all_finite(&lin.base)) {
+            return Err(FdatError::Singular); // a state the step cannot go on from
+        }
         let n = model.num_muscles();
         let m = rows.len();
         let a = DMatrix::from_row_slice(m, n, &lin.hv);
@@ -125,15 +128,6 @@ impl Tracker {
         let reg = (s.change + s.effort).max(1e-12);
         let d = DVector::from_element(n, 2.0 * reg);
         let g = -(a.transpose() * &resid) * (2.0 * s.tracking) - &a0 * (2.0 * s.change);
-        if !(crate::linalg::all_finite(&lin.hv) && crate::linalg::all_finite(&lin.base)) {
-            return Err(FdatError::Singular); // a state the step cannot go on from
-        }
-        if !(s.tracking.is_finite() && s.change.is_finite() && s.effort.is_finite()) {
-            return Err(FdatError::NonFinite("weights"));
-        }
-        if !crate::linalg::all_finite(g.as_slice()) {
-            return Err(FdatError::NonFinite("linear term"));
-        }
         let lo = DVector::from_column_slice(&lin.a1_min);
         let hi = DVector::from_column_slice(&lin.a1_max);
         let qp_start = Instant::now();
@@ -147,7 +141,11 @@ impl Tracker {
             &QpOptions::default(),
             self.warm.as_deref(),
         )
-        .map_err(|e| FdatError::Qp(e.to_string()))?;
+        .map_err(|e| match e {
+            // The state is finite (checked above): the weights made the coefficients overflow.
+            QpError::NonFinite { what, .. } => FdatError::NonFinite(what),
+            e => FdatError::Qp(e.to_string()),
+        })?;
         let qp_time_us = qp_start.elapsed().as_secs_f64() * 1e6;
         self.warm = Some(sol.active.clone());
         Ok(TrackResult {
