@@ -107,8 +107,11 @@ struct StepSystem {
     pivots: Vec<usize>,
     /// The factorization's copy of its pivot rows, `[2 stride]`.
     pivot_row: Vec<f64>,
-    /// Each muscle's weight `h dT/dv + h^2 dT/dl` in `J^T W J`, `[n_muscles]`.
-    weight: Vec<f64>,
+    /// Each muscle's Jacobian row times its weight `w = h dT/dv + h^2 dT/dl` in `J^T W J`,
+    /// `[n_muscles * nv]` as the rows: written only within each muscle's reach, where the pair
+    /// blocks read it. The products `w J[m][k]` are those the blocks' sums take; formed once per
+    /// muscle instead of once per pair of blocks that the muscle is in.
+    weighted_rows: Vec<f64>,
 }
 
 impl StepSystem {
@@ -118,7 +121,7 @@ impl StepSystem {
         self.a.resize(nv * stride, 0.0);
         self.pivots.resize(nv, 0);
         self.pivot_row.resize(2 * stride, 0.0);
-        self.weight.resize(nm, 0.0);
+        self.weighted_rows.resize(nm * nv, 0.0);
     }
 }
 
@@ -167,7 +170,7 @@ fn assemble_system(model: &Model, params: &SimParams, data: &mut Data, sys: &mut
     add_explicit_forces(model, data, &mut q);
     assemble_spring_damping(model, h, data, &u0, a, &mut q);
     assemble_elastic_stiffness(model, params, data, &u0, a, &mut rhs);
-    assemble_muscles(model, h, data, &mut sys.weight, a, &mut q, &mut rhs);
+    assemble_muscles(model, h, data, &mut sys.weighted_rows, a, &mut q, &mut rhs);
 
     for (r, qv) in rhs.iter_mut().zip(q.iter()) {
         *r += h * qv;
@@ -492,7 +495,7 @@ fn assemble_muscles(
     model: &Model,
     h: f64,
     data: &Data,
-    weight: &mut [f64],
+    weighted_rows: &mut [f64],
     a: &mut [f64],
     q: &mut [f64],
     rhs: &mut [f64],
@@ -500,10 +503,10 @@ fn assemble_muscles(
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx") {
         // SAFETY: the CPU supports AVX (checked just above).
-        unsafe { assemble_muscles_avx(model, h, data, weight, a, q, rhs) };
+        unsafe { assemble_muscles_avx(model, h, data, weighted_rows, a, q, rhs) };
         return;
     }
-    assemble_muscles_inline(model, h, data, weight, a, q, rhs, pair_block);
+    assemble_muscles_inline(model, h, data, weighted_rows, a, q, rhs, pair_block);
 }
 
 /// [`assemble_muscles`] built for AVX: the same separate multiplies and adds, so the same bits.
@@ -513,16 +516,16 @@ unsafe fn assemble_muscles_avx(
     model: &Model,
     h: f64,
     data: &Data,
-    weight: &mut [f64],
+    weighted_rows: &mut [f64],
     a: &mut [f64],
     q: &mut [f64],
     rhs: &mut [f64],
 ) {
     // SAFETY (of the closure): this function only runs where the CPU has AVX.
-    let kernel = |j: &[f64], nv, list: &[usize], w: &[f64], oi, oj| unsafe {
-        pair_block_avx(j, nv, list, w, oi, oj)
+    let kernel = |j: &[f64], wj: &[f64], nv, list: &[usize], oi, oj| unsafe {
+        pair_block_avx(j, wj, nv, list, oi, oj)
     };
-    assemble_muscles_inline(model, h, data, weight, a, q, rhs, kernel);
+    assemble_muscles_inline(model, h, data, weighted_rows, a, q, rhs, kernel);
 }
 
 /// The muscles of each pair of blocks their rows can touch ([`crate::path::reach_mask`]), for
@@ -563,11 +566,11 @@ fn assemble_muscles_inline(
     model: &Model,
     h: f64,
     data: &Data,
-    weights: &mut [f64],
+    weighted_rows: &mut [f64],
     a: &mut [f64],
     q: &mut [f64],
     rhs: &mut [f64],
-    pair_block: impl Fn(&[f64], usize, &[usize], &[f64], usize, usize) -> [[f64; 6]; 6],
+    pair_block: impl Fn(&[f64], &[f64], usize, &[usize], usize, usize) -> [[f64; 6]; 6],
 ) {
     let nv = model.nv();
     let pairs = &data.layout.muscle_pairs;
@@ -577,9 +580,10 @@ fn assemble_muscles_inline(
         .zip(&data.muscle_parts)
         .zip(&data.touched)
         .zip(data.length_jacobian.chunks_exact(nv))
-        .zip(weights.iter_mut());
+        .zip(weighted_rows.chunks_exact_mut(nv))
+        .zip(data.layout.reach.iter());
     let row_lines = &data.layout.row_lines;
-    for (m, (((((&v, &act), parts), &mask), row), weight)) in muscles.enumerate() {
+    for (m, ((((((&v, &act), parts), &mask), row), weighted), &reach)) in muscles.enumerate() {
         // The rows come from the last step's forward stage: among many simulations stepped in
         // turn they have left the caches since (crate::warm).
         if let Some(at) = row_lines.get(m + crate::warm::AHEAD) {
@@ -587,7 +591,17 @@ fn assemble_muscles_inline(
             crate::warm::row_lines(&data.length_jacobian, start, at);
         }
         let (t, t_l, t_v) = (parts.force(act), parts.force_dl(act), parts.force_dv(act));
-        *weight = h * t_v + h * h * t_l;
+        let weight = h * t_v + h * h * t_l;
+        let mut mr = reach;
+        while mr != 0 {
+            let b = 6 * mr.trailing_zeros() as usize;
+            let src = block6(row, b);
+            let dst: &mut [f64; 6] = (&mut weighted[b..b + 6]).try_into().expect("six");
+            for k in 0..6 {
+                dst[k] = weight * src[k];
+            }
+            mr &= mr - 1;
+        }
         let extra = -h * h * t_l * v;
         let mut mi = mask;
         while mi != 0 {
@@ -612,7 +626,7 @@ fn assemble_muscles_inline(
                 continue;
             }
             let (oi, oj) = (6 * bi, 6 * bj);
-            let acc = pair_block(&data.length_jacobian, nv, list, weights, oi, oj);
+            let acc = pair_block(&data.length_jacobian, weighted_rows, nv, list, oi, oj);
             if bi == bj {
                 // The upper triangle, mirrored: the block stays exactly symmetric.
                 for k in 0..6 {
@@ -649,24 +663,24 @@ fn row6(a: &mut [f64], stride: usize, r: usize, c: usize) -> &mut [f64; 6] {
 
 /// The 6 x 6 block `sum over m in list of (w_m ri) rj^T` of the muscles' `J^T W J`, with `ri`
 /// and `rj` the entries `oi..oi + 6` and `oj..oj + 6` of muscle m's row of the `nv`-column
-/// Jacobian `jac`, in list order. A diagonal block (`oi == oj`) is symmetric: only its upper
-/// triangle (`l >= k`) is formed, the rest is left zero.
+/// Jacobian `jac`, in list order, and `w_m ri` those of its weighted row in `wjac` (rows laid out
+/// as `jac`'s). A diagonal block (`oi == oj`) is symmetric: only its upper triangle (`l >= k`)
+/// is formed, the rest is left zero.
 fn pair_block(
     jac: &[f64],
+    wjac: &[f64],
     nv: usize,
     list: &[usize],
-    weight: &[f64],
     oi: usize,
     oj: usize,
 ) -> [[f64; 6]; 6] {
     let mut acc = [[0.0f64; 6]; 6];
     for &m in list {
         let row = &jac[m * nv..(m + 1) * nv];
-        let ri: &[f64; 6] = row[oi..oi + 6].try_into().expect("six");
+        let wri: &[f64; 6] = wjac[m * nv + oi..m * nv + oi + 6].try_into().expect("six");
         let rj: &[f64; 6] = row[oj..oj + 6].try_into().expect("six");
-        let w = weight[m];
         for k in 0..6 {
-            let wk = w * ri[k];
+            let wk = wri[k];
             let first = if oi == oj { k } else { 0 };
             for l in first..6 {
                 acc[k][l] += wk * rj[l];
@@ -682,30 +696,29 @@ fn pair_block(
 #[target_feature(enable = "avx")]
 unsafe fn pair_block_avx(
     jac: &[f64],
+    wjac: &[f64],
     nv: usize,
     list: &[usize],
-    weight: &[f64],
     oi: usize,
     oj: usize,
 ) -> [[f64; 6]; 6] {
     use std::arch::x86_64::*;
-    let nm = weight.len();
-    assert!(jac.len() >= nm * nv && oi + 6 <= nv && oj + 6 <= nv);
+    let rows = jac.len().min(wjac.len()) / nv;
+    assert!(oi + 6 <= nv && oj + 6 <= nv);
     if oi == oj {
-        return diagonal_block_avx(jac, nv, list, weight, oi);
+        return diagonal_block_avx(jac, wjac, nv, list, oi);
     }
     let mut lo = [_mm256_setzero_pd(); 6];
     let mut hi = [_mm_setzero_pd(); 6];
     for &m in list {
-        assert!(m < nm);
-        // SAFETY: m < nm, so entries m nv + oi .. m nv + oi + 6 (and oj) lie within jac
-        // (checked above), and weight[m] exists.
-        let ri = &*jac.as_ptr().add(m * nv + oi).cast::<[f64; 6]>();
+        assert!(m < rows);
+        // SAFETY: m < rows, so entries m nv + oi .. m nv + oi + 6 (and oj) lie within jac and
+        // wjac.
+        let wri = wjac.as_ptr().add(m * nv + oi);
         let rj = jac.as_ptr().add(m * nv + oj);
         let (rl, rh) = (_mm256_loadu_pd(rj), _mm_loadu_pd(rj.add(4)));
-        let w = *weight.get_unchecked(m);
         for k in 0..6 {
-            let b = _mm256_set1_pd(w * ri[k]);
+            let b = _mm256_broadcast_sd(&*wri.add(k));
             lo[k] = _mm256_add_pd(lo[k], _mm256_mul_pd(b, rl));
             hi[k] = _mm_add_pd(hi[k], _mm_mul_pd(_mm256_castpd256_pd128(b), rh));
         }
@@ -726,41 +739,39 @@ unsafe fn pair_block_avx(
 #[target_feature(enable = "avx")]
 unsafe fn diagonal_block_avx(
     jac: &[f64],
+    wjac: &[f64],
     nv: usize,
     list: &[usize],
-    weight: &[f64],
     o: usize,
 ) -> [[f64; 6]; 6] {
     use std::arch::x86_64::*;
-    let nm = weight.len();
-    assert!(jac.len() >= nm * nv && o + 6 <= nv);
+    let rows = jac.len().min(wjac.len()) / nv;
+    assert!(o + 6 <= nv);
     let mut full = [_mm256_setzero_pd(); 2];
     let mut tail = [_mm_setzero_pd(); 2];
     let mut mid = [_mm256_setzero_pd(); 2];
     let mut end = [_mm_setzero_pd(); 2];
     for &m in list {
-        assert!(m < nm);
-        // SAFETY: m < nm, so entries m nv + o .. m nv + o + 6 lie within jac (checked above),
-        // and weight[m] exists.
+        assert!(m < rows);
+        // SAFETY: m < rows, so entries m nv + o .. m nv + o + 6 lie within jac and wjac.
         let r = jac.as_ptr().add(m * nv + o);
-        let ri = &*r.cast::<[f64; 6]>();
+        let wr = wjac.as_ptr().add(m * nv + o);
         let (c03, c25, c45) = (
             _mm256_loadu_pd(r),
             _mm256_loadu_pd(r.add(2)),
             _mm_loadu_pd(r.add(4)),
         );
-        let w = *weight.get_unchecked(m);
         for k in 0..2 {
-            let b = _mm256_set1_pd(w * ri[k]);
+            let b = _mm256_broadcast_sd(&*wr.add(k));
             full[k] = _mm256_add_pd(full[k], _mm256_mul_pd(b, c03));
             tail[k] = _mm_add_pd(tail[k], _mm_mul_pd(_mm256_castpd256_pd128(b), c45));
         }
         for k in 0..2 {
-            let b = _mm256_set1_pd(w * ri[2 + k]);
+            let b = _mm256_broadcast_sd(&*wr.add(2 + k));
             mid[k] = _mm256_add_pd(mid[k], _mm256_mul_pd(b, c25));
         }
         for k in 0..2 {
-            let b = _mm_set1_pd(w * ri[4 + k]);
+            let b = _mm_loaddup_pd(wr.add(4 + k));
             end[k] = _mm_add_pd(end[k], _mm_mul_pd(b, c45));
         }
     }
@@ -981,8 +992,8 @@ mod tests {
             }
             let sa = system_stride(nv);
             let (mut a, mut q, mut rhs) = (vec![0.0; nv * sa], vec![0.0; nv], vec![0.0; nv]);
-            let mut weight = vec![0.0; nm];
-            assemble_muscles(&model, h, &data, &mut weight, &mut a, &mut q, &mut rhs);
+            let mut weighted = vec![0.0; nm * nv];
+            assemble_muscles(&model, h, &data, &mut weighted, &mut a, &mut q, &mut rhs);
             let mut dense = vec![0.0; nv * nv];
             let mut scale = 0.0f64;
             for m in 0..nm {
