@@ -592,28 +592,27 @@ fn assemble_muscles_inline(
         }
         let (t, t_l, t_v) = (parts.force(act), parts.force_dl(act), parts.force_dv(act));
         let weight = h * t_v + h * h * t_l;
+        let extra = -h * h * t_l * v;
+        // Each block the muscle can reach: its weighted row there, and where the row touches
+        // the block, its force and the right-hand side's term.
         let mut mr = reach;
         while mr != 0 {
+            let bit = mr & mr.wrapping_neg();
             let b = 6 * mr.trailing_zeros() as usize;
-            let src = block6(row, b);
+            let ri = block6(row, b);
             let dst: &mut [f64; 6] = (&mut weighted[b..b + 6]).try_into().expect("six");
             for k in 0..6 {
-                dst[k] = weight * src[k];
+                dst[k] = weight * ri[k];
+            }
+            if mask & bit != 0 {
+                let qs: &mut [f64; 6] = (&mut q[b..b + 6]).try_into().expect("six");
+                let rs: &mut [f64; 6] = (&mut rhs[b..b + 6]).try_into().expect("six");
+                for k in 0..6 {
+                    qs[k] -= t * ri[k];
+                    rs[k] += extra * ri[k];
+                }
             }
             mr &= mr - 1;
-        }
-        let extra = -h * h * t_l * v;
-        let mut mi = mask;
-        while mi != 0 {
-            let bi = 6 * mi.trailing_zeros() as usize;
-            let ri = block6(row, bi);
-            let qs: &mut [f64; 6] = (&mut q[bi..bi + 6]).try_into().expect("six");
-            let rs: &mut [f64; 6] = (&mut rhs[bi..bi + 6]).try_into().expect("six");
-            for k in 0..6 {
-                qs[k] -= t * ri[k];
-                rs[k] += extra * ri[k];
-            }
-            mi &= mi - 1;
         }
     }
     let nd = pairs.nd;
