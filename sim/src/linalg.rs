@@ -152,15 +152,37 @@ unsafe fn lu_factor_padded_avx(
         let len = stride - j0;
         let (tk, tk1) = pivot_row.split_at_mut(stride);
         let f1 = a[k1 * stride + k];
-        for c in j0..stride {
-            let keep = c >= k + 2;
-            let (x, y) = (a[k1 * stride + c], a[k * stride + c]);
-            let x = if keep && f1 != 0.0 { x - f1 * y } else { x };
-            if keep {
-                a[k1 * stride + c] = x;
+        // The aligned group that holds column k + 2 entry by entry (the columns left of it
+        // zero in the copies and left as they are in row k + 1), the groups right of it four
+        // at a time: the same multiply-subtracts, so the same bits.
+        // (j0 and stride are multiples of four: a group starts at j0 unless j0 is the end.)
+        if j0 < stride {
+            for c in j0..j0 + 4 {
+                let keep = c >= k + 2;
+                let (x, y) = (a[k1 * stride + c], a[k * stride + c]);
+                let x = if keep && f1 != 0.0 { x - f1 * y } else { x };
+                if keep {
+                    a[k1 * stride + c] = x;
+                }
+                tk[c] = if keep { y } else { 0.0 };
+                tk1[c] = if keep { x } else { 0.0 };
             }
-            tk[c] = if keep { y } else { 0.0 };
-            tk1[c] = if keep { x } else { 0.0 };
+        }
+        let f1b = _mm256_set1_pd(f1);
+        let mut c = j0 + 4;
+        while c < stride {
+            // SAFETY: c + 4 <= stride (both multiples of four): within rows k and k + 1 (the
+            // assert above: n rows of `stride`) and within both copies (`stride` each).
+            let xp = a.as_mut_ptr().add(k1 * stride + c);
+            let y = _mm256_loadu_pd(a.as_ptr().add(k * stride + c));
+            let mut x = _mm256_loadu_pd(xp);
+            if f1 != 0.0 {
+                x = _mm256_sub_pd(x, _mm256_mul_pd(f1b, y));
+                _mm256_storeu_pd(xp, x);
+            }
+            _mm256_storeu_pd(tk.as_mut_ptr().add(c), y);
+            _mm256_storeu_pd(tk1.as_mut_ptr().add(c), x);
+            c += 4;
         }
         let inv1 = 1.0 / a[k1 * stride + k1];
         let (yk, yk1) = (tk.as_ptr().add(j0), tk1.as_ptr().add(j0));
@@ -511,7 +533,7 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
         };
-        for n in [1, 3, 4, 5, 7, 8, 9, 30, 33] {
+        for n in [1, 3, 4, 5, 7, 8, 9, 30, 32, 33] {
             let a0: Vec<f64> = (0..n * n)
                 .map(|i| if i % 13 == 5 { 0.0 } else { next() })
                 .collect();
