@@ -133,17 +133,26 @@ unsafe fn lu_factor_padded_avx(
         let inv = 1.0 / a[k * stride + k];
         // Step k on columns k and k + 1 of the rows below: the multipliers, and column k + 1
         // as the second pivot's search needs it.
+        // The second pivot's search in the same pass, as `pivot` makes it: the largest
+        // magnitude, the first of equals, from row k + 1 down.
         let u = a[k * stride + k1];
-        for row in a[k1 * stride..n * stride].chunks_exact_mut(stride) {
+        let (mut p1, mut best) = (k1, 0.0f64);
+        for (i, row) in (k1..n).zip(a[k1 * stride..n * stride].chunks_exact_mut(stride)) {
             let f = row[k] * inv;
             row[k] = f;
             if f != 0.0 {
                 row[k1] -= f * u;
             }
+            let v = row[k1].abs();
+            if i == k1 {
+                best = v;
+            } else if v > best {
+                (best, p1) = (v, i);
+            }
         }
-        let Some(p1) = pivot(a, n, stride, k1) else {
+        if !(best.is_finite() && best > 0.0) {
             return false;
-        };
+        }
         piv[k1] = p1;
         swap_padded_rows(a, stride, k1, p1);
         // The two pivot rows right of column k + 1 (zero left of it, from the aligned group
