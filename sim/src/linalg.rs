@@ -131,28 +131,26 @@ unsafe fn lu_factor_padded_avx(
         }
         let k1 = k + 1;
         let inv = 1.0 / a[k * stride + k];
-        // Step k on columns k and k + 1 of the rows below: the multipliers, and column k + 1
-        // as the second pivot's search needs it.
-        // The second pivot's search in the same pass, as `pivot` makes it: the largest
-        // magnitude, the first of equals, from row k + 1 down.
+        // Step k on columns k and k + 1 of the rows below (the multipliers, and column k + 1 as
+        // the second pivot's search needs it), that search in the same pass.
         let u = a[k * stride + k1];
-        let (mut p1, mut best) = (k1, 0.0f64);
-        for (i, row) in (k1..n).zip(a[k1 * stride..n * stride].chunks_exact_mut(stride)) {
+        let step_k = |row: &mut [f64]| {
             let f = row[k] * inv;
             row[k] = f;
             if f != 0.0 {
                 row[k1] -= f * u;
             }
-            let v = row[k1].abs();
-            if i == k1 {
-                best = v;
-            } else if v > best {
-                (best, p1) = (v, i);
-            }
+            row[k1]
+        };
+        let mut rows = (k1..n).zip(a[k1 * stride..n * stride].chunks_exact_mut(stride));
+        let (i, first) = rows.next().expect("row k + 1 (k + 1 < n)");
+        let mut search = PivotSearch::new(i, step_k(first));
+        for (i, row) in rows {
+            search.offer(i, step_k(row));
         }
-        if !(best.is_finite() && best > 0.0) {
+        let Some(p1) = search.pivot() else {
             return false;
-        }
+        };
         piv[k1] = p1;
         swap_padded_rows(a, stride, k1, p1);
         // The two pivot rows right of column k + 1 (zero left of it, from the aligned group
@@ -350,17 +348,44 @@ pub(crate) fn lu_solve_padded_portable(
 /// that magnitude is zero or not finite (the matrix is singular or not finite).
 #[inline(always)]
 fn pivot(a: &[f64], n: usize, stride: usize, k: usize) -> Option<usize> {
-    let mut p = k;
-    let mut best = a[k * stride + k].abs();
-    let below = a[(k + 1) * stride..n * stride].chunks_exact(stride);
-    for (i, row) in (k + 1..n).zip(below) {
-        let v = row[k].abs();
-        if v > best {
-            best = v;
-            p = i;
+    let mut search = PivotSearch::new(k, a[k * stride + k]);
+    for (i, row) in (k + 1..n).zip(a[(k + 1) * stride..n * stride].chunks_exact(stride)) {
+        search.offer(i, row[k]);
+    }
+    search.pivot()
+}
+
+/// Partial pivoting's choice among the entries of a column offered in row order: the row of the
+/// largest magnitude, the first of equals ([`pivot`], and the LU's second pivot of a pass).
+struct PivotSearch {
+    row: usize,
+    best: f64,
+}
+
+impl PivotSearch {
+    /// The search started at `row`, whose entry is `value`.
+    #[inline(always)]
+    fn new(row: usize, value: f64) -> Self {
+        Self {
+            row,
+            best: value.abs(),
         }
     }
-    (best.is_finite() && best > 0.0).then_some(p)
+
+    /// The entry of the next row down.
+    #[inline(always)]
+    fn offer(&mut self, row: usize, value: f64) {
+        let v = value.abs();
+        if v > self.best {
+            (self.row, self.best) = (row, v);
+        }
+    }
+
+    /// The chosen row; `None` when its magnitude is zero or not finite (a singular matrix).
+    #[inline(always)]
+    fn pivot(&self) -> Option<usize> {
+        (self.best.is_finite() && self.best > 0.0).then_some(self.row)
+    }
 }
 
 /// Swap rows `k <= p` of the padded matrix `a` (row stride `stride`, a multiple of four), by
