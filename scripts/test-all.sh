@@ -57,8 +57,10 @@ fi
 pip_install "$VPY" -r tests/requirements.txt
 
 echo "== cargo build --release (binaries the Python tests start; the load test client)"
-cargo build --release --workspace --bins
-cargo build --release -p artisynth-server --example loadtest
+# One invocation: the example's dev-dependencies change the features of shared crates (tokio,
+# serde, ...), and two invocations would compile those crates twice (4.5 + 4 minutes on CI
+# against under 5 for both at once).
+cargo build --release --workspace --bins --example loadtest
 
 disk
 echo "== cargo test"

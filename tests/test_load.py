@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def _binary(env: str, default: Path) -> Path:
     p = Path(os.environ.get(env, default))
     if not p.is_file():
-        pytest.skip(f"{p} is missing: cargo build --release -p artisynth-server --bins --example loadtest")
+        pytest.skip(f"{p} is missing: cargo build --release --workspace --bins --example loadtest")
     return p
 
 
