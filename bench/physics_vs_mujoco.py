@@ -7,9 +7,13 @@ Rows, all in one run, interleaved per repeat (ours, MuJoCo, ...) so that a noisy
 every row; the best of the repeats is reported for each:
 
 - one core: ``sim-tool bench-step`` against MuJoCo's ``mj_step`` loop in this process;
-- all cores (``len(os.sched_getaffinity(0))``): one ``sim-tool bench-step`` process per core
-  against MuJoCo's threaded rollout (``mujoco.rollout``, one thread per core, one independent
-  MyoTorso trajectory per thread), as total 10 ms control steps per second;
+- all cores (``len(os.sched_getaffinity(0))``): ``sim-tool bench-step --threads N``, one thread
+  per core in one process, each stepping a simulation of its own of the one model (as a server's
+  batch steps them), against MuJoCo's threaded rollout (``mujoco.rollout``, one thread per core,
+  one independent MyoTorso trajectory per thread), as total 10 ms control steps per second.
+  Both are timed around their stepping only, the model loaded and the simulations made before.
+  One ``sim-tool bench-step`` process per core, timed from outside (their start-up included),
+  is a row of its own: the measure of the runs before 2026-12-24 18:00 UTC (docs/benchmarks.md);
 - MyoSuite ``myoTorsoPoseFixed-v0`` (PyPI ``myosuite``, which pins gymnasium < 1.3, so it runs
   in a venv of its own given by ``--myosuite-venv`` or ``$MYOSUITE_VENV``; the rows are skipped
   with a message when there is none): one env stepped in-process with random actions (its env
@@ -158,6 +162,16 @@ def ours_us_per_step(tool: Path, steps: int) -> float:
     return float(json.loads(out.stdout)["us_per_step"])
 
 
+def ours_threads_us_per_step(tool: Path, steps: int, threads: int) -> float:
+    """Wall time per step of ``threads`` simulations stepped at once on as many threads in one
+    ``sim-tool`` process (``bench-step --threads``, timed inside it)."""
+    out = subprocess.run(
+        [str(tool), "bench-step", "--model", "lumbar-spine", "--steps", str(steps), "--threads", str(threads)],
+        check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    return float(json.loads(out.stdout)["us_per_step"])
+
+
 def ours_parallel_us_per_step(tool: Path, steps: int, procs: int) -> float:
     """Total wall time per step with ``procs`` ``sim-tool bench-step`` processes at once."""
     cmd = [str(tool), "bench-step", "--model", "lumbar-spine", "--steps", str(steps)]
@@ -216,7 +230,8 @@ def main() -> None:
         if args.baseline_tool is not None:
             add("base1", ours_us_per_step(args.baseline_tool, args.steps))
         add("mj1", mujoco_us_per_control_step(args.steps))
-        add("oursN", ours_parallel_us_per_step(args.tool, args.steps, n))
+        add("oursN", ours_threads_us_per_step(args.tool, args.steps, n))
+        add("oursP", ours_parallel_us_per_step(args.tool, args.steps, n))
         add("mjN", mujoco_rollout_us_per_control_step(args.steps, n))
         if py is not None:
             add("myo1", myosuite_us(py, args.myosuite_env, args.myosuite_steps, 1, "single"))
@@ -240,7 +255,8 @@ def main() -> None:
     line(f"this project, baseline build {args.baseline_tool}", "base1", 1, "ours1")
     line(f"MuJoCo {mjv}, MyoTorso (210 muscles, 5 x 2 ms), mj_step loop", "mj1", 1, "ours1")
     line(f"MyoSuite {args.myosuite_env}, one env in-process", "myo1", 1, "ours1")
-    line(f"this project, {n} sim-tool processes", "oursN", n, "oursN")
+    line(f"this project, {n} threads of one sim-tool process", "oursN", n, "oursN")
+    line(f"this project, {n} sim-tool processes (timed from outside: their start-up included)", "oursP", n, "oursN")
     line(f"MuJoCo {mjv}, MyoTorso, mujoco.rollout with {n} threads", "mjN", n, "oursN")
     line(f"MyoSuite {args.myosuite_env}, gymnasium AsyncVectorEnv, {n} workers", "myoN", n, "oursN")
     print(f"\nratio against MuJoCo: {best['mj1'] / best['ours1']:.1f} on one core, "

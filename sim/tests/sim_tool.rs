@@ -1,5 +1,5 @@
-//! The `sim-tool reach` command as a user runs it: the table of which targets can be held, and
-//! clear refusals of bad arguments.
+//! The `sim-tool` commands as a user runs them: `reach` (the table of which targets can be held,
+//! and clear refusals of bad arguments) and `bench-step` (its output, on one thread and several).
 
 use std::process::Command;
 
@@ -74,4 +74,33 @@ fn reach_refuses_bad_arguments() {
     let out = sim_tool(&["reach", "--model", "point2point"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("L1..L5"));
+}
+
+#[test]
+fn bench_step_reports_its_steps_on_one_thread_and_several() {
+    for (threads, expected) in [(None, 1), (Some("1"), 1), (Some("3"), 3)] {
+        let mut args = vec!["bench-step", "--steps", "5"];
+        if let Some(t) = threads {
+            args.extend(["--threads", t]);
+        }
+        let out = sim_tool(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        assert_eq!(v["steps"], 5, "{v}");
+        assert_eq!(v["threads"], expected, "{v}");
+        let us = v["us_per_step"].as_f64().expect("us_per_step");
+        assert!(us.is_finite() && us > 0.0, "{v}");
+    }
+    for bad in ["0", "-1", "two", ""] {
+        let out = sim_tool(&["bench-step", "--steps", "5", "--threads", bad]);
+        assert_eq!(out.status.code(), Some(2), "--threads {bad:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains("--threads T"),
+            "--threads {bad:?}"
+        );
+    }
 }

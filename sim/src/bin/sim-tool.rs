@@ -6,8 +6,12 @@
 //!
 //! `sim-tool muscles --model NAME` writes each muscle's derived parameters as JSON.
 //!
-//! `sim-tool bench-step --model NAME --steps N` times N steps with varied excitations (resetting
-//! every 200 steps) and writes `{"steps": N, "us_per_step": ...}`.
+//! `sim-tool bench-step --model NAME --steps N [--threads T]` times N steps with varied
+//! excitations (resetting every 200 steps) and writes `{"steps": N, "threads": T, "us_per_step":
+//! ...}`. With T threads, each steps a simulation of its own (of the one model, as a server's
+//! batch does) through the same N steps, all starting together once every simulation is made;
+//! `us_per_step` is then the wall time from the first start to the last finish over the T N
+//! steps.
 //!
 //! `--tendon rigid|compliant` (any command) overrides the model's `muscle_defaults.tendon`.
 //!
@@ -58,7 +62,7 @@ struct Postures {
 fn usage() -> ExitCode {
     eprintln!(
         "usage: sim-tool (path-lengths | muscles | bench-step | reach | curves | muscle-force | \
-         tendon-effect) [--model NAME] [--steps N] [--tendon rigid|compliant]\n\
+         tendon-effect) [--model NAME] [--steps N] [--threads T] [--tendon rigid|compliant]\n\
          \x20      reach: [--force-scale S] [--axis flexion|lateral|axial] [--from A] [--to B] [--step D]"
     );
     ExitCode::from(2)
@@ -71,6 +75,7 @@ fn main() -> ExitCode {
     };
     let mut model_name = sim::model::builtin::DEFAULT_MODEL.to_string();
     let mut steps: u64 = 2000;
+    let mut threads: usize = 1;
     let mut reach = Reach {
         force_scale: 1.0,
         axis: "flexion".into(),
@@ -118,6 +123,13 @@ fn main() -> ExitCode {
                 steps = n;
                 i += 2;
             }
+            "--threads" if i + 1 < args.len() => {
+                match args[i + 1].parse() {
+                    Ok(n) if n > 0 => threads = n,
+                    _ => return usage(),
+                }
+                i += 2;
+            }
             _ => return usage(),
         }
     }
@@ -134,7 +146,7 @@ fn main() -> ExitCode {
     match cmd.as_str() {
         "path-lengths" => path_lengths(&model),
         "muscles" => muscles(&model),
-        "bench-step" => bench_step(&model, steps),
+        "bench-step" => bench_step(&model, steps, threads),
         "reach" => reach_table(&model, &reach),
         "curves" => curves(),
         "muscle-force" => muscle_force(),
@@ -200,9 +212,9 @@ fn muscles(model: &sim::Model) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-fn bench_step(model: &sim::Model, steps: u64) -> ExitCode {
+fn bench_step(model: &std::sync::Arc<sim::Model>, steps: u64, threads: usize) -> ExitCode {
+    use std::time::Instant;
     let params = sim::SimParams::with_timestep(model.timestep);
-    let mut data = Data::new(model);
     let nm = model.num_muscles();
     let e: Vec<Vec<f64>> = (0..10)
         .map(|k| {
@@ -211,19 +223,45 @@ fn bench_step(model: &sim::Model, steps: u64) -> ExitCode {
                 .collect()
         })
         .collect();
-    let start = std::time::Instant::now();
-    for n in 0..steps {
-        if n % 200 == 0 {
-            data.reset(model);
+    let ready = std::sync::Barrier::new(threads);
+    // One simulation's steps, timed from when every thread has made its simulation.
+    let run = || -> Option<(Instant, Instant)> {
+        let mut data = Data::new_shared(model);
+        ready.wait();
+        let start = Instant::now();
+        for n in 0..steps {
+            if n % 200 == 0 {
+                data.reset(model);
+            }
+            sim::step(model, &params, &mut data, &e[(n % 10) as usize]).ok()?;
         }
-        if sim::step(model, &params, &mut data, &e[(n % 10) as usize]).is_err() {
-            return ExitCode::FAILURE;
-        }
-    }
-    let us = start.elapsed().as_secs_f64() * 1e6 / steps.max(1) as f64;
+        Some((start, Instant::now()))
+    };
+    let spans: Vec<Option<(Instant, Instant)>> = if threads == 1 {
+        vec![run()]
+    } else {
+        std::thread::scope(|s| {
+            let handles: Vec<_> = (0..threads).map(|_| s.spawn(run)).collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().ok().flatten())
+                .collect()
+        })
+    };
+    let Some(spans) = spans.into_iter().collect::<Option<Vec<_>>>() else {
+        return ExitCode::FAILURE;
+    };
+    let (Some(first), Some(last)) = (
+        spans.iter().map(|s| s.0).min(),
+        spans.iter().map(|s| s.1).max(),
+    ) else {
+        return ExitCode::FAILURE;
+    };
+    let total = steps.max(1) as f64 * threads as f64;
+    let us = (last - first).as_secs_f64() * 1e6 / total;
     println!(
         "{}",
-        serde_json::json!({ "steps": steps, "us_per_step": us })
+        serde_json::json!({ "steps": steps, "threads": threads, "us_per_step": us })
     );
     ExitCode::SUCCESS
 }
