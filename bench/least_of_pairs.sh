@@ -10,13 +10,11 @@ a=$1 b=$2 pairs=${3:-30} steps=${4:-3000} cpu=${5:-1}
 us() { taskset -c "$cpu" "$1" bench-step --steps "$steps" | grep -oE '"us_per_step":[0-9.eE+-]+' | cut -d: -f2; }
 for _ in $(seq "$pairs"); do
   echo "$(us "$a") $(us "$b")"
-done | sort -g -k1,1 | awk '
-  { a[NR] = $1; b[NR] = $2; r[NR] = $2 / $1 }
+done | awk '{ print $1, $2, $2 / $1 }' | sort -g -k3,3 | awk '
+  NR == 1 || $1 < ma { ma = $1 }
+  NR == 1 || $2 < mb { mb = $2 }
+  { r[NR] = $3 }
   END {
-    ma = a[1]; mb = b[1]
-    for (i = 1; i <= NR; i++) if (b[i] < mb) mb = b[i]
-    n = NR
-    for (i = 1; i <= n; i++) for (j = i + 1; j <= n; j++) if (r[j] < r[i]) { t = r[i]; r[i] = r[j]; r[j] = t }
-    med = (n % 2) ? r[(n + 1) / 2] : (r[n / 2] + r[n / 2 + 1]) / 2
-    printf "least us/step: A %.2f, B %.2f; B / A %.3f; median of the %d per-pair ratios %.3f\n", ma, mb, mb / ma, n, med
+    med = (NR % 2) ? r[(NR + 1) / 2] : (r[NR / 2] + r[NR / 2 + 1]) / 2
+    printf "least us/step: A %.2f, B %.2f; B / A %.3f; median of the %d per-pair ratios %.3f\n", ma, mb, mb / ma, NR, med
   }'

@@ -154,19 +154,12 @@ def mujoco_rollout_us_per_control_step(steps: int, threads: int) -> float:
     return (time.perf_counter() - start) * 1e6 / (done * threads)
 
 
-def ours_us_per_step(tool: Path, steps: int) -> float:
+def ours_us_per_step(tool: Path, steps: int, threads: int = 1) -> float:
+    """Wall time per step of ``sim-tool bench-step`` (timed inside it): one simulation, or with
+    ``threads`` > 1 as many stepped at once on as many threads of the one process."""
     out = subprocess.run(
-        [str(tool), "bench-step", "--model", "lumbar-spine", "--steps", str(steps)],
-        check=True, capture_output=True, text=True,
-    )  # fmt: skip
-    return float(json.loads(out.stdout)["us_per_step"])
-
-
-def ours_threads_us_per_step(tool: Path, steps: int, threads: int) -> float:
-    """Wall time per step of ``threads`` simulations stepped at once on as many threads in one
-    ``sim-tool`` process (``bench-step --threads``, timed inside it)."""
-    out = subprocess.run(
-        [str(tool), "bench-step", "--model", "lumbar-spine", "--steps", str(steps), "--threads", str(threads)],
+        [str(tool), "bench-step", "--model", "lumbar-spine", "--steps", str(steps)]
+        + (["--threads", str(threads)] if threads > 1 else []),
         check=True, capture_output=True, text=True,
     )  # fmt: skip
     return float(json.loads(out.stdout)["us_per_step"])
@@ -230,7 +223,7 @@ def main() -> None:
         if args.baseline_tool is not None:
             add("base1", ours_us_per_step(args.baseline_tool, args.steps))
         add("mj1", mujoco_us_per_control_step(args.steps))
-        add("oursN", ours_threads_us_per_step(args.tool, args.steps, n))
+        add("oursN", ours_us_per_step(args.tool, args.steps, n))
         add("oursP", ours_parallel_us_per_step(args.tool, args.steps, n))
         add("mjN", mujoco_rollout_us_per_control_step(args.steps, n))
         if py is not None:

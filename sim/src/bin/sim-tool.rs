@@ -237,18 +237,14 @@ fn bench_step(model: &std::sync::Arc<sim::Model>, steps: u64, threads: usize) ->
         }
         Some((start, Instant::now()))
     };
-    let spans: Vec<Option<(Instant, Instant)>> = if threads == 1 {
-        vec![run()]
-    } else {
-        std::thread::scope(|s| {
-            let handles: Vec<_> = (0..threads).map(|_| s.spawn(run)).collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().ok().flatten())
-                .collect()
-        })
-    };
-    let Some(spans) = spans.into_iter().collect::<Option<Vec<_>>>() else {
+    let spans: Option<Vec<(Instant, Instant)>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads).map(|_| s.spawn(run)).collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().ok().flatten())
+            .collect()
+    });
+    let Some(spans) = spans else {
         return ExitCode::FAILURE;
     };
     let (Some(first), Some(last)) = (
