@@ -147,13 +147,17 @@ class HttpClient:
 
     def close(self) -> None:
         """Close the connection (a later request opens a new one)."""
+        self._drop_connection()
+        self._pending = None
+
+    def _drop_connection(self) -> None:
+        """Close the socket and forget what it had sent, but not the request in flight."""
         if self._sock is not None:
             try:
                 self._sock.close()
             finally:
                 self._sock = None
         self._buf.clear()
-        self._pending = None
 
     @property
     def in_flight(self) -> bool:
@@ -207,9 +211,15 @@ class HttpClient:
         """
         if self._pending is not None:
             raise RuntimeError("a request is already in flight on this connection; call receive() first")
-        pending = _Pending(method, parts)
-        self._transmit(pending, retry=True)
-        self._pending = pending
+        # In flight before the first byte goes. A signal handled as the send returns (SIGTERM
+        # mid-step) then leaves the request marked, so the connection is dropped rather than
+        # reused for a request that would read this one's answer.
+        self._pending = _Pending(method, parts)
+        try:
+            self._transmit(self._pending, retry=True)
+        except (ServerUnavailableError, OSError):
+            self._pending = None  # nothing went out on a live connection
+            raise
 
     def _transmit(self, p: _Pending, retry: bool) -> None:
         sock = self._sock or self._connect()
@@ -224,13 +234,13 @@ class HttpClient:
                     sock.sendall(b"".join(p.parts)[sent:])
         except _DROPPED as e:
             stale = self._used
-            self.close()
+            self._drop_connection()
             if retry and stale:
                 self._transmit(p, retry=False)
                 return
             raise ServerUnavailableError(self.base_url, e) from e
         except OSError as e:
-            self.close()
+            self._drop_connection()
             raise ServerUnavailableError(self.base_url, e) from e
 
     def receive(self) -> Response:
@@ -245,17 +255,16 @@ class HttpClient:
                 # A reused keep-alive connection the server closed while idle: the request never
                 # reached a live connection, so it goes out once more on a fresh one.
                 stale = self._used
-                self.close()
+                self._drop_connection()
                 if not stale:
                     raise
-                self._pending = p
                 self._transmit(p, retry=False)
                 resp, keep = self._read_response(p.method)
         except (_Dropped, OSError) as e:
             self.close()
             reason: BaseException | str = e if not isinstance(e, _Dropped) else "connection closed by the server"
             raise ServerUnavailableError(self.base_url, reason) from e
-        except ProtocolError:
+        except (ProtocolError, ServerUnavailableError):
             self.close()
             raise
         self._pending = None

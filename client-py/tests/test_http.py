@@ -182,3 +182,45 @@ def test_send_parts_sends_the_pieces_as_one_request() -> None:
     request = got[0]
     assert request.startswith(b"POST /batch/step HTTP/1.1\r\n") and b"Content-Length: 70000\r\n" in request
     assert request.endswith(b"".join(pieces))
+
+
+class _InterruptedAfterSend:
+    """A socket whose sends go out whole and then raise, as a signal handled right after the
+    system call does (SIGTERM to a training run in the middle of a step)."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+
+    def sendall(self, data: bytes) -> None:
+        self.sock.sendall(data)
+        raise KeyboardInterrupt
+
+    def sendmsg(self, parts: tuple[bytes, ...]) -> int:
+        sent = self.sock.sendmsg(parts)
+        raise KeyboardInterrupt(sent)
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.sock, name)
+
+
+@pytest.mark.parametrize("pieces", [1, 2])
+def test_a_signal_as_the_send_returns_leaves_the_request_in_flight(pieces: int) -> None:
+    """The request is in flight once its bytes may have gone, so teardown drops the connection
+    instead of sending a request that would read this one's answer."""
+    s = OneShotServer(body=b'{"answer":"of the interrupted request"}')
+    try:
+        client = HttpClient(f"http://127.0.0.1:{s.port}")
+        client._sock = _InterruptedAfterSend(client._connect())  # type: ignore[assignment]
+        with pytest.raises(KeyboardInterrupt):
+            if pieces == 1:
+                client.send("POST", "/batch/step", b"{}")
+            else:
+                head = client.head("POST", "/batch/step", 2)
+                client.send_parts("POST", (head, b"{}"))
+        assert client.in_flight
+        client.close()  # what a vector env's teardown does with a request in flight
+        s.reply = s.reply.replace(b"of the interrupted request", b"of the next one           ")
+        assert client.call("DELETE", "/envs/1") == {"answer": "of the next one           "}
+        client.close()
+    finally:
+        s.close()
