@@ -1,8 +1,8 @@
 //! The spine task's target domain, its cost and the tracking scale, measured:
 //!
 //! 1. the holdable flexion-extension set (every activation at most `hold_max_activation`, moment
-//!    residual under `sim::statics::HOLD_TOLERANCE`) on a 0.5 degree grid over the model's +-60
-//!    degrees, and how much of it the default range covers;
+//!    residual under `sim::statics::HOLD_TOLERANCE`) on a grid of `GRID` degrees (default 0.5)
+//!    over the model's +-60 degrees, and how much of it the default range covers;
 //! 2. the cost of a reset that draws a holdable target (mean over `RESETS` seeded resets);
 //! 3. FDAT with the defaults on `SEEDS` drawn targets for 100 steps: the final distance, the worst
 //!    distance over the second half;
@@ -11,7 +11,8 @@
 //!
 //! `cargo run --release -p artisynth-sim --example task_domain -- [STRENGTH [SCALE [DELTA_T]]]`
 //! with STRENGTH `paper` (default) or `myotorso`, SCALE `degrees` (default) or `literal`; env
-//! `SEEDS` (default 20), `RESETS` (default 200), `TAU` (FDAT's tau), `SKIP` = comma list of parts (1-4) to skip.
+//! `SEEDS` (default 20), `RESETS` (default 200), `TAU` (FDAT's tau), `GRID` (part 1's spacing,
+//! degrees), `MAX_ACTIVATION` (`hold_max_activation`), `SKIP` = comma list of parts (1-4) to skip.
 use std::time::Instant;
 
 use sim::env::spine::{SpineTarget, SpineTask, SHARE};
@@ -29,6 +30,12 @@ fn main() {
     }
     if let Some(s) = args.get(3) {
         cfg.delta_t = s.parse().expect("delta_t");
+    }
+    if let Some(a) = std::env::var("MAX_ACTIVATION")
+        .ok()
+        .and_then(|s| s.parse().ok())
+    {
+        cfg.hold_max_activation = a;
     }
     if let Some(tau) = std::env::var("TAU").ok().and_then(|s| s.parse().ok()) {
         cfg.fdat.tau = tau;
@@ -52,7 +59,15 @@ fn main() {
     );
 
     if !skip("1") {
-        let grid: Vec<f64> = (-120..=120).map(|i| i as f64 * 0.5).collect();
+        let step: f64 = std::env::var("GRID")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .filter(|s: &f64| *s > 0.0)
+            .unwrap_or(0.5);
+        let n = (120.0 / step).round() as i64;
+        let grid: Vec<f64> = (0..=n)
+            .map(|i| -60.0 + 120.0 * i as f64 / n as f64)
+            .collect();
         let t0 = Instant::now();
         let held: Vec<bool> = grid
             .iter()
@@ -89,7 +104,7 @@ fn main() {
             .count();
         let range_pts = grid.iter().filter(|f| **f >= lo && **f <= hi).count();
         println!(
-            "1. holdable flexion (0.5 deg grid, max activation {}): {:?}; {inside} of {all} holdable grid points lie in the range [{lo}, {hi}] ({:.0} %), {inside} of its {range_pts} points are holdable ({:.0} %); {per:.2} ms per check",
+            "1. holdable flexion ({step} deg grid, max activation {}): {:?}; {inside} of {all} holdable grid points lie in the range [{lo}, {hi}] ({:.0} %), {inside} of its {range_pts} points are holdable ({:.0} %); {per:.2} ms per check",
             cfg.hold_max_activation,
             runs,
             100.0 * inside as f64 / all.max(1) as f64,

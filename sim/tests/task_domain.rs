@@ -209,3 +209,77 @@ fn the_least_effort_hold_balances_a_holdable_posture_at_its_optimum() {
         "{at_hold}"
     );
 }
+
+/// The targets an environment draws are those of rejection sampling with the hold check at
+/// every draw, bit for bit, and a uniform draw's `holdable` is the check's: for the default range
+/// (one axis, so the shared hold grid answers most draws without the check,
+/// `sim::env::hold_grid`), the original one, and a range over two axes (every draw checked).
+#[test]
+fn holdable_draws_are_those_of_the_hold_check_at_every_draw() {
+    use rand::SeedableRng;
+    use sim::env::Task;
+    let two_axes = TargetRange {
+        lateral_bending_deg: [-10.0, 10.0],
+        ..TargetRange::default()
+    };
+    for (range, seeds) in [
+        (TargetRange::default(), 1500),
+        (TargetRange::ORIGINAL, 300),
+        (two_axes, 100),
+    ] {
+        let cfg = EnvConfig {
+            target_range: range,
+            ..EnvConfig::default()
+        };
+        let mut env = spine(cfg.clone());
+        let model = env.model().clone();
+        let task = SpineTask::new(&model).expect("spine");
+        let mut probe = sim::Data::new(&model);
+        let (mut rejected, mut near_the_end) = (0, 0);
+        for seed in 0..seeds {
+            let (_, info) = env.reset(Some(seed), None).expect("reset");
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let expected = loop {
+                let t = SpineTask::draw_uniform(&cfg, &mut rng);
+                let held = task.holdable(&model, &Target::Spine(t), 0.9, &mut probe);
+                if held == Some(true) {
+                    break t;
+                }
+                rejected += 1;
+            };
+            let Target::Spine(got) = info.target else {
+                unreachable!("spine")
+            };
+            let bits = |t: &SpineTarget| {
+                [t.flexion_deg, t.lateral_bending_deg, t.axial_rotation_deg].map(f64::to_bits)
+            };
+            assert_eq!(bits(&got), bits(&expected), "seed {seed}: {got:?}");
+            assert_eq!(info.holdable, Some(true));
+            // The default range's holdable stretch starts near -10.9 degrees.
+            if (got.flexion_deg + 10.9).abs() < 0.5 {
+                near_the_end += 1;
+            }
+        }
+        assert!(rejected > 0, "{range:?}: some draws cannot be held");
+        if range == TargetRange::default() {
+            assert!(near_the_end > 0, "draws near the end of the stretch");
+        }
+        // Uniform draws report what the check at the drawn target says.
+        let uniform = EnvConfig {
+            target_sampling: TargetSampling::Uniform,
+            ..cfg
+        };
+        let mut env = spine(uniform);
+        let mut unheld = 0;
+        for seed in 0..seeds {
+            let (_, info) = env.reset(Some(seed), None).expect("reset");
+            let held = task.holdable(&model, &info.target, 0.9, &mut probe);
+            assert_eq!(info.holdable, held, "seed {seed}: {:?}", info.target);
+            unheld += usize::from(held == Some(false));
+        }
+        assert!(
+            unheld > 0,
+            "{range:?}: uniform draws include targets that cannot be held"
+        );
+    }
+}

@@ -3,6 +3,7 @@
 //! this type, so the task is defined once.
 
 pub mod config;
+pub mod hold_grid;
 pub mod point2point;
 pub mod reward;
 pub mod space;

@@ -1,5 +1,7 @@
 //! The point2point task: move a point mass, pulled by six muscles, to a target point.
 
+use std::sync::Arc;
+
 use nalgebra::Vector3;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -107,7 +109,7 @@ impl Task for PointTask {
 
     fn draw_target(
         &self,
-        _model: &Model,
+        _model: &Arc<Model>,
         cfg: &EnvConfig,
         rng: &mut ChaCha8Rng,
         _probe: &mut Data,

@@ -1,17 +1,22 @@
 //! The paper's target-reaching task on the lumbar spine: targets for L1..L5, the distance d, and
 //! the observation.
 
+use std::sync::{Arc, OnceLock};
+
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::config::{
-    ConfigError, EnvConfig, ObservationMode, TargetSampling, TrackingScale, MAX_TARGET_TRIES,
+    ConfigError, EnvConfig, ObservationMode, TargetRange, TargetSampling, TrackingScale,
+    MAX_TARGET_TRIES,
 };
+use super::hold_grid::HoldGrid;
 use super::space::BoxSpace;
 use super::task::{DistanceUnit, Target, TargetState, Task, TaskKind};
 use crate::fdat::approach::Approach;
 use crate::math::{angle_between, quat_to_wxyz};
+use crate::model::derived::DerivedCache;
 use crate::model::{BodyId, Model};
 use crate::Data;
 
@@ -57,6 +62,45 @@ pub struct SpineTask {
     pub target: SpineTarget,
     /// World target orientations of L1..L5.
     pub target_orientation: [UnitQuaternion<f64>; 5],
+    /// The hold grid of the environment's target range, if it varies along one axis (found at
+    /// the first holdable draw, with the key it was found for).
+    hold_grid: OnceLock<(GridKey, Option<AxisGrid>)>,
+}
+
+/// What a hold grid is for: the target range's six ends and the activation limit, as bits.
+type GridKey = [u64; 7];
+
+/// The one axis a target range varies along (0 flexion, 1 lateral bending, 2 axial rotation)
+/// and the shared grid of its holdable answers.
+type AxisGrid = (usize, Arc<HoldGrid>);
+
+/// The hold grids of every model and range in use, shared by the tasks that draw from them.
+static HOLD_GRIDS: DerivedCache<GridKey, HoldGrid> = DerivedCache::new();
+
+/// The angles of `t` in axis order (flexion, lateral bending, axial rotation).
+fn axes(t: &SpineTarget) -> [f64; 3] {
+    [t.flexion_deg, t.lateral_bending_deg, t.axial_rotation_deg]
+}
+
+/// `t` with its angle on `axis` set to `x`.
+fn with_axis(t: &SpineTarget, axis: usize, x: f64) -> SpineTarget {
+    let mut a = axes(t);
+    a[axis] = x;
+    SpineTarget {
+        flexion_deg: a[0],
+        lateral_bending_deg: a[1],
+        axial_rotation_deg: a[2],
+    }
+}
+
+/// The axis and range of a target range that varies along exactly one axis.
+fn one_axis(r: &TargetRange) -> Option<(usize, [f64; 2])> {
+    let ranges = [r.flexion_deg, r.lateral_bending_deg, r.axial_rotation_deg];
+    let mut varying = (0..3).filter(|&i| ranges[i][1] > ranges[i][0]);
+    match (varying.next(), varying.next()) {
+        (Some(i), None) => Some((i, ranges[i])),
+        _ => None,
+    }
 }
 
 impl SpineTask {
@@ -74,9 +118,38 @@ impl SpineTask {
                 axial_rotation_deg: 0.0,
             },
             target_orientation: [UnitQuaternion::identity(); 5],
+            hold_grid: OnceLock::new(),
         };
         t.set_target(model, t.target);
         Some(t)
+    }
+
+    /// The shared hold grid for draws from `cfg`'s target range, when it varies along one axis
+    /// (`super::hold_grid`).
+    fn hold_grid(&self, model: &Arc<Model>, cfg: &EnvConfig) -> Option<AxisGrid> {
+        let r = &cfg.target_range;
+        let ends = [r.flexion_deg, r.lateral_bending_deg, r.axial_rotation_deg];
+        let key: GridKey = [
+            ends[0][0].to_bits(),
+            ends[0][1].to_bits(),
+            ends[1][0].to_bits(),
+            ends[1][1].to_bits(),
+            ends[2][0].to_bits(),
+            ends[2][1].to_bits(),
+            cfg.hold_max_activation.to_bits(),
+        ];
+        let find = || {
+            let (axis, [lo, hi]) = one_axis(r)?;
+            Some((
+                axis,
+                HOLD_GRIDS.get_or_make(model, key, || HoldGrid::new(lo, hi)),
+            ))
+        };
+        // An environment's configuration is fixed, so its task finds its grid once.
+        match self.hold_grid.get_or_init(|| (key, find())) {
+            (k, found) if *k == key => found.clone(),
+            _ => find(),
+        }
     }
 
     /// Draw a target uniformly from the configured ranges.
@@ -223,18 +296,35 @@ impl Task for SpineTask {
 
     fn draw_target(
         &self,
-        model: &Model,
+        model: &Arc<Model>,
         cfg: &EnvConfig,
         rng: &mut ChaCha8Rng,
         probe: &mut Data,
     ) -> (Target, Option<bool>) {
+        let grid = self.hold_grid(model, cfg);
+        let limit = cfg.hold_max_activation;
+        // Whether `s` can be held: along one axis the grid answers most draws without a check.
+        let mut held = |s: &SpineTarget| {
+            let mut check = |t: &SpineTarget| {
+                self.holdable(model, &Target::Spine(*t), limit, probe) == Some(true)
+            };
+            match &grid {
+                Some((axis, g)) => g.holdable(axes(s)[*axis], |x| check(&with_axis(s, *axis, x))),
+                None => check(s),
+            }
+        };
         match cfg.target_sampling {
-            TargetSampling::Uniform => (Target::Spine(SpineTask::draw_uniform(cfg, rng)), None),
+            // The reset checks a uniform draw itself when the grid cannot answer.
+            TargetSampling::Uniform => {
+                let s = SpineTask::draw_uniform(cfg, rng);
+                let known = grid.is_some().then(|| held(&s));
+                (Target::Spine(s), known)
+            }
             TargetSampling::Holdable => {
                 for _ in 0..MAX_TARGET_TRIES {
-                    let t = Target::Spine(SpineTask::draw_uniform(cfg, rng));
-                    if self.holdable(model, &t, cfg.hold_max_activation, probe) == Some(true) {
-                        return (t, Some(true));
+                    let s = SpineTask::draw_uniform(cfg, rng);
+                    if held(&s) {
+                        return (Target::Spine(s), Some(true));
                     }
                 }
                 (Target::Spine(SpineTarget::default()), None)

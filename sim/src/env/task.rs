@@ -3,6 +3,8 @@
 //! tracks). [`Env`](super::Env) holds one task and asks it; the spine and point2point tasks
 //! implement it.
 
+use std::sync::Arc;
+
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -70,10 +72,11 @@ pub trait Task: std::fmt::Debug + Send + Sync {
     fn observe(&self, model: &Model, data: &Data, mode: ObservationMode, out: &mut Vec<f32>);
 
     /// Draw a target for a reset from the configured domain; with it, whether it can be held
-    /// when the draw already knows ([`Task::holdable`], with `probe`).
+    /// when the draw already knows ([`Task::holdable`], with `probe`). `model` is shared so that
+    /// what a task learns about it can be shared with the other tasks of the same model.
     fn draw_target(
         &self,
-        model: &Model,
+        model: &Arc<Model>,
         cfg: &EnvConfig,
         rng: &mut ChaCha8Rng,
         probe: &mut Data,
