@@ -231,6 +231,7 @@ fn holdable_draws_are_those_of_the_hold_check_at_every_draw() {
             target_range: range,
             ..EnvConfig::default()
         };
+        let reserve = cfg.hold_max_activation;
         let mut env = spine(cfg.clone());
         let model = env.model().clone();
         let task = SpineTask::new(&model).expect("spine");
@@ -241,7 +242,7 @@ fn holdable_draws_are_those_of_the_hold_check_at_every_draw() {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let expected = loop {
                 let t = SpineTask::draw_uniform(&cfg, &mut rng);
-                let held = task.holdable(&model, &Target::Spine(t), 0.9, &mut probe);
+                let held = task.holdable(&model, &Target::Spine(t), reserve, &mut probe);
                 if held == Some(true) {
                     break t;
                 }
@@ -273,7 +274,7 @@ fn holdable_draws_are_those_of_the_hold_check_at_every_draw() {
         let mut unheld = 0;
         for seed in 0..seeds {
             let (_, info) = env.reset(Some(seed), None).expect("reset");
-            let held = task.holdable(&model, &info.target, 0.9, &mut probe);
+            let held = task.holdable(&model, &info.target, reserve, &mut probe);
             assert_eq!(info.holdable, held, "seed {seed}: {:?}", info.target);
             unheld += usize::from(held == Some(false));
         }

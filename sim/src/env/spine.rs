@@ -67,7 +67,7 @@ pub struct SpineTask {
     hold_grid: OnceLock<(GridKey, Option<AxisGrid>)>,
 }
 
-/// What a hold grid is for: the target range's six ends and the activation limit, as bits.
+/// What a hold grid is for: the target range's six ends, then the activation limit, as bits.
 type GridKey = [u64; 7];
 
 /// The one axis a target range varies along (0 flexion, 1 lateral bending, 2 axial rotation)
@@ -93,9 +93,14 @@ fn with_axis(t: &SpineTarget, axis: usize, x: f64) -> SpineTarget {
     }
 }
 
+/// The ranges of `r` in axis order.
+fn range_axes(r: &TargetRange) -> [[f64; 2]; 3] {
+    [r.flexion_deg, r.lateral_bending_deg, r.axial_rotation_deg]
+}
+
 /// The axis and range of a target range that varies along exactly one axis.
 fn one_axis(r: &TargetRange) -> Option<(usize, [f64; 2])> {
-    let ranges = [r.flexion_deg, r.lateral_bending_deg, r.axial_rotation_deg];
+    let ranges = range_axes(r);
     let mut varying = (0..3).filter(|&i| ranges[i][1] > ranges[i][0]);
     match (varying.next(), varying.next()) {
         (Some(i), None) => Some((i, ranges[i])),
@@ -128,16 +133,10 @@ impl SpineTask {
     /// (`super::hold_grid`).
     fn hold_grid(&self, model: &Arc<Model>, cfg: &EnvConfig) -> Option<AxisGrid> {
         let r = &cfg.target_range;
-        let ends = [r.flexion_deg, r.lateral_bending_deg, r.axial_rotation_deg];
-        let key: GridKey = [
-            ends[0][0].to_bits(),
-            ends[0][1].to_bits(),
-            ends[1][0].to_bits(),
-            ends[1][1].to_bits(),
-            ends[2][0].to_bits(),
-            ends[2][1].to_bits(),
-            cfg.hold_max_activation.to_bits(),
-        ];
+        let mut key: GridKey = [cfg.hold_max_activation.to_bits(); 7];
+        for (k, end) in key.iter_mut().zip(range_axes(r).as_flattened()) {
+            *k = end.to_bits();
+        }
         let find = || {
             let (axis, [lo, hi]) = one_axis(r)?;
             Some((
