@@ -92,7 +92,7 @@ paths:
         `artisynth_env_diverged_steps_total`, `artisynth_envs_created_total`,
         `artisynth_envs_deleted_total`, `artisynth_envs_expired_total`,
         `artisynth_envs_dropped_total`, `artisynth_env_reset_draws_prepared_total`,
-        `artisynth_envs_live` (gauge).
+        `artisynth_env_steps_completed_between_total`, `artisynth_envs_live` (gauge).
       responses:
         "200":
           description: Metrics.
@@ -465,6 +465,13 @@ paths:
         goes on): its `observations` row is the new episode's first, its `infos` entry the
         reset's info, and `final_observations` / `final_infos` hold the ended episode's last
         (null where no episode ended; both arrays present only with autoreset).
+
+        The muscles' forward stage of each new state (their paths, lengths and forces, which no
+        answer field needs) is done after the answer, between requests, or by the environment's
+        next request: the trajectories are those of single steps, bit for bit. One thing is
+        reported a step later than by `/envs/{id}/step`: muscle forces that come out non-finite
+        while the bodies' state is finite (a degenerate muscle path) are a divergence of the
+        environment's next step.
 
         Request and response may also be the binary format `application/x-artisynth-batch`
         (Content-Type for the request, Accept for the response), specified in

@@ -170,6 +170,11 @@ impl Metrics {
                 "Reset target draws made ahead, between batch requests, for the coming resets.",
                 &stats.prepared_draws,
             ),
+            (
+                "artisynth_env_steps_completed_between_total",
+                "Batch steps whose muscles' forward stage was done between batch requests.",
+                &stats.completed_steps,
+            ),
         ];
         for (name, help, v) in counters {
             let _ = writeln!(out, "# HELP {name} {help}");

@@ -263,6 +263,13 @@ pub fn gather_velocity(model: &Model, data: &Data, out: &mut [f64]) {
 /// Bring every derived quantity up to date with the state (MuJoCo's `mj_forward`).
 pub fn forward(model: &Model, data: &mut Data) {
     data.update_kinematic_bodies(model);
+    forward_muscles(model, data);
+}
+
+/// The muscles' part of [`forward`], with the kinematic bodies already placed: paths, lengths,
+/// speeds, length Jacobians and forces (most of a step's time; a step can leave it for later,
+/// `integrator::step_in_range_deferred`).
+pub fn forward_muscles(model: &Model, data: &mut Data) {
     paths_and_speeds(model, data);
     muscle_forces(model, data);
 }

@@ -18,7 +18,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::avx::avx_dispatch;
 use crate::data::{Data, Divergence};
-use crate::forward::{forward, gather_velocity};
+use crate::forward::gather_velocity;
 use crate::kinematics::{Pose, SpringState};
 use crate::linalg::{lu_factor_padded, lu_solve_padded, padded_stride};
 use crate::math::skew;
@@ -823,8 +823,20 @@ pub fn integrate(model: &Model, params: &SimParams, data: &mut Data, u1: &[f64])
     }
 }
 
-/// Check the state for divergence.
+/// Check the state for divergence: the bodies' state ([`check_state`]), then the muscle forces.
 pub fn check_divergence(model: &Model, params: &SimParams, data: &Data) -> Option<Divergence> {
+    check_state(model, params, data).or_else(|| check_muscle_forces(data))
+}
+
+/// Non-finite muscle forces (from [`crate::forward`]) as a divergence.
+pub fn check_muscle_forces(data: &Data) -> Option<Divergence> {
+    (!crate::linalg::all_finite(&data.muscle_force)).then_some(Divergence::NonFinite)
+}
+
+/// Check the bodies' poses and velocities for divergence: non-finite values, a speed over
+/// `params.divergence_speed`, or a body further than `params.divergence_distance` from its
+/// reference position.
+pub fn check_state(model: &Model, params: &SimParams, data: &Data) -> Option<Divergence> {
     for (k, b) in model.dynamic.iter().enumerate() {
         let p = &data.poses[b.0];
         let (v, w) = (data.com_velocity[k], data.angular_velocity[k]);
@@ -844,9 +856,6 @@ pub fn check_divergence(model: &Model, params: &SimParams, data: &Data) -> Optio
         if (p.position - model.bodies.ref_position[b.0]).norm() > params.divergence_distance {
             return Some(Divergence::Distance);
         }
-    }
-    if !crate::linalg::all_finite(&data.muscle_force) {
-        return Some(Divergence::NonFinite);
     }
     None
 }
@@ -883,6 +892,46 @@ pub fn step_in_range(model: &Model, params: &SimParams, data: &mut Data) -> Opti
     if data.divergence.is_some() {
         return data.divergence;
     }
+    if step_dynamics(model, params, data) {
+        finish_step(model, data);
+    }
+    data.divergence
+}
+
+/// [`step_in_range`] less the muscles' forward stage of the new state
+/// ([`crate::forward::forward_muscles`]: their paths, lengths, speeds, length Jacobians and forces,
+/// most of a step's time), which [`finish_step`] does. Until then those arrays hold the state
+/// before the step, and the returned divergence is that of the bodies' state alone
+/// ([`check_state`]); [`finish_step`] adds the muscle forces' check. It must run before anything
+/// reads those arrays, and before the next step (which assembles from them): the two together
+/// give the bits of [`step_in_range`]. A server does the second part between requests, while the
+/// client works (`sim::env::Env::step_deferred`).
+pub fn step_in_range_deferred(
+    model: &Model,
+    params: &SimParams,
+    data: &mut Data,
+) -> Option<Divergence> {
+    if data.divergence.is_some() {
+        return data.divergence;
+    }
+    step_dynamics(model, params, data);
+    data.divergence
+}
+
+/// The second part of a step begun by [`step_in_range_deferred`]: the muscles' forward stage of
+/// the new state, then the muscle forces' divergence check (when the state had none).
+pub fn finish_step(model: &Model, data: &mut Data) -> Option<Divergence> {
+    crate::forward::forward_muscles(model, data);
+    if data.divergence.is_none() {
+        data.divergence = check_muscle_forces(data);
+    }
+    data.divergence
+}
+
+/// The step up to the muscles' forward stage: activation, the linear system and its solve, the
+/// new state, the kinematic bodies placed, the clock, and the state's divergence check. False
+/// when the system was singular (the state is then unchanged and the simulation diverged).
+fn step_dynamics(model: &Model, params: &SimParams, data: &mut Data) -> bool {
     advance_activation(model, params, data);
     let nv = model.nv();
     let solved = STEP_SYSTEM.with_borrow_mut(|sys| {
@@ -903,7 +952,7 @@ pub fn step_in_range(model: &Model, params: &SimParams, data: &mut Data) -> Opti
     });
     if !solved {
         data.divergence = Some(Divergence::Singular);
-        return data.divergence;
+        return false;
     }
     let mut u1 = std::mem::take(&mut data.rhs);
     for (x, u) in u1.iter_mut().zip(data.velocity.iter()) {
@@ -911,11 +960,11 @@ pub fn step_in_range(model: &Model, params: &SimParams, data: &mut Data) -> Opti
     }
     integrate(model, params, data, &u1);
     data.rhs = u1;
-    forward(model, data);
+    data.update_kinematic_bodies(model);
     data.time += params.timestep;
     data.steps += 1;
-    data.divergence = check_divergence(model, params, data);
-    data.divergence
+    data.divergence = check_state(model, params, data);
+    true
 }
 
 #[cfg(test)]

@@ -30,6 +30,49 @@ fn same_seed_gives_the_same_target_and_trajectory_bit_for_bit() {
     }
 }
 
+/// Steps that leave their muscles' forward stage pending (`Env::step_deferred`) give the bits of
+/// steps that do it at once, whether `Env::complete_step` runs between them or the next step,
+/// FDAT or a snapshot completes them; a snapshot leaves the step pending, a reset drops it.
+#[test]
+fn deferred_steps_give_the_bits_of_steps_completed_at_once() {
+    let mut eager = spine_env(EnvConfig::default());
+    let mut deferred = spine_env(EnvConfig::default());
+    eager.reset(Some(5), None).expect("reset");
+    deferred.reset(Some(5), None).expect("reset");
+    for k in 0..24 {
+        let act: Vec<f64> = (0..210)
+            .map(|m| ((m * 17 + k * 5) % 11) as f64 / 30.0)
+            .collect();
+        let te = eager.step(&act).expect("step");
+        let td = deferred.step_deferred(&act).expect("step");
+        assert_eq!(te, td, "step {k}");
+        assert!(deferred.forward_pending() && !eager.forward_pending());
+        let json = |env: &Env| serde_json::to_string(&env.snapshot()).expect("json");
+        assert_eq!(json(&deferred), json(&eager), "step {k}");
+        assert!(deferred.forward_pending(), "a snapshot changes nothing");
+        match k % 4 {
+            0 => deferred.complete_step(),
+            1 => {
+                let (a, b) = (
+                    eager.track().expect("fdat"),
+                    deferred.track().expect("fdat"),
+                );
+                assert_eq!(a.excitation, b.excitation, "step {k}");
+                assert!(!deferred.forward_pending());
+            }
+            _ => {} // the next step completes it
+        }
+        if k % 4 == 0 {
+            let (e, d) = (eager.data(), deferred.data());
+            assert_eq!(e.muscle_force, d.muscle_force, "step {k}");
+            assert_eq!(e.length_jacobian, d.length_jacobian, "step {k}");
+        }
+    }
+    deferred.step_deferred(&[0.2; 210]).expect("step");
+    deferred.reset(None, None).expect("reset");
+    assert!(!deferred.forward_pending(), "a reset drops a pending step");
+}
+
 /// A reset whose draw was made ahead (`Env::prepare_reset`, between steps, any number of times)
 /// gives the bits of one that draws itself, and a seeded reset after a prepared draw ignores it.
 #[test]

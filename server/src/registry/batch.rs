@@ -81,6 +81,8 @@ impl Registry {
             ));
         }
         let slots = self.batch_slots(ids, caller)?;
+        self.batches
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         for (i, slot) in slots.iter().enumerate() {
             let row = actions.row(i);
             let n = slot.action_space.len();
@@ -108,13 +110,26 @@ impl Registry {
             .par_iter()
             .enumerate()
             .map(|(i, slot)| {
+                // The muscles' forward stage of the new state is left for the time between
+                // requests (`Registry::complete_step`) or the next step.
                 self.step_slot(slot, WhenFaulted::EndEpisode, autoreset, |env| {
-                    Ok((env.step(actions.row(i))?, None::<()>))
+                    Ok((env.step_deferred(actions.row(i))?, None::<()>))
                 })
                 .map(|(item, _)| item)
             })
             .collect();
         results.into_iter().collect()
+    }
+
+    /// The environments of `ids` (of `caller`) whose batch step to complete between requests
+    /// ([`Registry::complete_step`]), last first: a batch's threads begin at the front of their
+    /// shares of the request, so the environments at the back are stepped last. Unknown ids are
+    /// left out.
+    pub fn steps_to_complete(&self, caller: Caller, ids: &[u64]) -> Vec<Arc<Slot>> {
+        ids.iter()
+            .rev()
+            .filter_map(|id| self.get_for(*id, caller).ok())
+            .collect()
     }
 
     /// Which environments of `ids` (of `caller`) should draw their next reset ahead
@@ -346,5 +361,82 @@ mod tests {
             .batch_reset(Caller::ANONYMOUS, &ids, Some(&[Some(9); 5]))
             .expect("reset");
         assert_eq!(a, b);
+    }
+
+    /// Batch steps whose muscles' forward stage is completed between batches (as the route does
+    /// after each), or left for the next step, give the transitions and states of steps taken
+    /// one by one (which complete at once); each pending step is completed once.
+    #[test]
+    fn steps_completed_between_batches_give_the_bits_of_steps_taken_one_by_one() {
+        let config = || {
+            Some(EnvConfig {
+                max_steps: 5,
+                ..EnvConfig::default()
+            })
+        };
+        let (left, between, single) = (
+            Registry::new(8, None),
+            Registry::new(8, None),
+            Registry::new(8, None),
+        );
+        let mut ids = Vec::new();
+        for seed in 0..3u64 {
+            let mut id = 0;
+            for reg in [&left, &between, &single] {
+                id = reg
+                    .create("lumbar-spine", Some(seed), config())
+                    .expect("create")
+                    .id;
+            }
+            ids.push(id);
+        }
+        let mut completed = 0;
+        for k in 0..8 {
+            let rows: Vec<Vec<f64>> = (0..ids.len())
+                .map(|i| vec![((i + 2 * k) % 7) as f64 / 8.0; 210])
+                .collect();
+            let actions = Actions::Rows(rows.clone());
+            let a = left
+                .batch_step(Caller::ANONYMOUS, &ids, &actions, true)
+                .expect("step");
+            let b = between
+                .batch_step(Caller::ANONYMOUS, &ids, &actions, true)
+                .expect("step");
+            for (i, id) in ids.iter().enumerate() {
+                let slot = single.get_for(*id, Caller::ANONYMOUS).expect("slot");
+                let t = single.step(&slot, &rows[i]).expect("step");
+                assert_eq!(a[i].transition, t, "batch {k}, env {i}");
+                assert_eq!(b[i].transition, t, "batch {k}, env {i}");
+                if t.truncated {
+                    single.reset(&slot, None, None).expect("reset");
+                }
+            }
+            // Completed between batches: once each, the autoreset ones have nothing left.
+            for slot in between.steps_to_complete(Caller::ANONYMOUS, &ids) {
+                let reset = slot.episode_step.load(Ordering::Relaxed) == 0;
+                assert_eq!(between.complete_step(&slot), !reset, "batch {k}");
+                assert!(!between.complete_step(&slot), "batch {k}: completed twice");
+                completed += usize::from(!reset);
+            }
+            // The state of a pending step (completed on a copy), of one completed, and of one
+            // taken alone.
+            for id in &ids {
+                let snap = |reg: &Registry| {
+                    let slot = reg.get_for(*id, Caller::ANONYMOUS).expect("slot");
+                    // As JSON (every float written to round-trip): the same bits.
+                    serde_json::to_string(&reg.snapshot(&slot).expect("snapshot")).expect("json")
+                };
+                let s = snap(&single);
+                assert_eq!(snap(&left), s, "batch {k}");
+                assert_eq!(snap(&between), s, "batch {k}");
+            }
+        }
+        assert!(
+            completed >= 15,
+            "only {completed} steps completed between batches"
+        );
+        let stats = |reg: &Registry| reg.stats().completed_steps.load(Ordering::Relaxed);
+        assert_eq!(stats(&between), completed as u64);
+        assert_eq!(stats(&left), 0);
     }
 }

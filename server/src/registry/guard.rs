@@ -133,6 +133,32 @@ impl Registry {
         }
     }
 
+    /// Complete a step that a batch left pending on `slot`'s environment
+    /// ([`Env::complete_step`]: the muscles' forward stage of its new state), if nothing else
+    /// holds the environment and it is not faulted: for the time between requests, while the
+    /// client works. Like [`Registry::prepare_reset`] it waits for nothing, does not mark the
+    /// slot used and changes no result (the next step completes it otherwise); a panic faults
+    /// the environment as any other would. True when it completed one.
+    pub fn complete_step(&self, slot: &Slot) -> bool {
+        let Ok(env) = slot.env.try_lock() else {
+            return false;
+        };
+        if !env.forward_pending() {
+            return false;
+        }
+        let done = self.guarded_locked(slot, env, |env, faulted| {
+            if !faulted {
+                env.complete_step();
+            }
+            !faulted
+        });
+        if done == Ok(true) {
+            self.stats.completed_steps.fetch_add(1, Ordering::Relaxed);
+            return true;
+        }
+        false
+    }
+
     /// [`Registry::guarded`] for an operation that answers an error when it panics: a panic in
     /// `f` faults the environment (a reset recovers it) and is a 500.
     pub(super) fn run<T>(

@@ -94,6 +94,8 @@ pub struct Stats {
     pub panics: AtomicU64,
     /// Reset draws made ahead, between requests ([`Registry::prepare_reset`]).
     pub prepared_draws: AtomicU64,
+    /// Batch steps completed between requests ([`Registry::complete_step`]).
+    pub completed_steps: AtomicU64,
 }
 
 /// All hosted environments.
@@ -106,6 +108,8 @@ pub struct Registry {
     expired: parking_lot::Mutex<Expired>,
     epoch: Instant,
     stats: Stats,
+    /// Batch steps begun: work done between requests stops when the next batch begins.
+    batches: AtomicU64,
 }
 
 impl Registry {
@@ -120,7 +124,13 @@ impl Registry {
             expired: parking_lot::Mutex::new(Expired::default()),
             epoch: Instant::now(),
             stats: Stats::default(),
+            batches: AtomicU64::new(0),
         }
+    }
+
+    /// How many batch steps have begun (see [`Registry::batch_step`]).
+    pub fn batches_begun(&self) -> u64 {
+        self.batches.load(std::sync::atomic::Ordering::Relaxed)
     }
 
     fn now_ms(&self) -> u64 {

@@ -98,19 +98,31 @@ async fn step(
         } else {
             Ok(Json(BatchStepResponse::new(&items, autoreset)).into_response())
         };
-        if autoreset {
-            // Coming resets' draws, made now while the answer goes out and the client works
-            // (the same bits as drawing them at the reset): one job on the pool, so that the
-            // other cores stay free for the client beside it.
-            let due = state.registry().resets_to_prepare(caller, &ids);
-            if !due.is_empty() {
-                rayon::spawn(move || {
-                    for slot in &due {
-                        state.registry().prepare_reset(slot);
-                    }
-                });
+        // Work for the time while the answer goes out and the client works, one job on the
+        // pool (so that the other cores stay free for the client beside it), neither changing
+        // a result: the coming resets' draws (the same bits as drawing them at the reset),
+        // then the muscles' forward stage of the steps just taken, until the next batch
+        // begins (the next step does what is left).
+        let registry = state.registry();
+        let due = if autoreset {
+            registry.resets_to_prepare(caller, &ids)
+        } else {
+            Vec::new()
+        };
+        let pending = registry.steps_to_complete(caller, &ids);
+        let begun = registry.batches_begun();
+        rayon::spawn(move || {
+            let registry = state.registry();
+            for slot in &due {
+                registry.prepare_reset(slot);
             }
-        }
+            for slot in &pending {
+                if registry.batches_begun() != begun {
+                    break;
+                }
+                registry.complete_step(slot);
+            }
+        });
         response
     })
     .await

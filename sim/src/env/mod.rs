@@ -311,6 +311,9 @@ pub struct Env {
     probe: Option<Box<Data>>,
     /// The next reset's draw, made ahead by [`Env::prepare_reset`].
     prepared: Option<PreparedDraw>,
+    /// True after [`Env::step_deferred`] until [`Env::complete_step`]: the muscles' paths,
+    /// lengths, speeds and forces in `data` are still those of the state before the step.
+    forward_pending: bool,
 }
 
 /// A reset's target draw made ahead of the reset ([`Env::prepare_reset`]): valid for the reset
@@ -414,6 +417,7 @@ impl Env {
             tracker: crate::fdat::Tracker::default(),
             probe: None,
             prepared: None,
+            forward_pending: false,
             model,
         };
         env.reset(seed, None)?;
@@ -429,6 +433,10 @@ impl Env {
         &self.config
     }
     /// The simulation state.
+    ///
+    /// After [`Env::step_deferred`], until [`Env::complete_step`] (which every other method that
+    /// reads them runs first), the muscle arrays (paths, lengths, speeds, forces) are those of
+    /// the state before that step; [`Env::forward_pending`] tells.
     pub fn data(&self) -> &Data {
         &self.data
     }
@@ -484,6 +492,7 @@ impl Env {
         }
         self.last_seed = seed;
         self.data.reset(&self.model);
+        self.forward_pending = false;
         self.excitation.iter_mut().for_each(|e| *e = 0.0);
         self.episode_steps = 0;
         self.tracker.reset();
@@ -590,7 +599,36 @@ impl Env {
         let mut e = std::mem::take(&mut self.excitation);
         let clipped = self.excitations_from_action(action, &mut e);
         self.excitation = e;
-        Ok(self.step_excitations(clipped?))
+        Ok(self.step_excitations(clipped?, false))
+    }
+
+    /// [`Env::step`], leaving the muscles' forward stage of the new state (their paths, lengths,
+    /// speeds, length Jacobians and forces: about half of a step's time, and nothing the
+    /// transition needs) for [`Env::complete_step`]. A server steps a batch so and completes
+    /// the steps between requests, while the client works, on a core that would wait otherwise.
+    /// The trajectory is the same bits: the next step, [`Env::snapshot`], FDAT and
+    /// [`Env::parts_mut`] complete a pending step first, and a reset or a new state drops it.
+    /// One thing comes a step later: non-finite muscle forces with a finite state (a degenerate
+    /// path), which [`Env::step`] reports at once as a divergence, are found when the step is
+    /// completed and reported by the next step (which then does not step).
+    pub fn step_deferred(&mut self, action: &[f64]) -> Result<Transition, EnvError> {
+        let mut e = std::mem::take(&mut self.excitation);
+        let clipped = self.excitations_from_action(action, &mut e);
+        self.excitation = e;
+        Ok(self.step_excitations(clipped?, true))
+    }
+
+    /// Complete a step left by [`Env::step_deferred`] (nothing when none is pending): the
+    /// muscles' forward stage of the current state and the check of their forces.
+    pub fn complete_step(&mut self) {
+        if std::mem::take(&mut self.forward_pending) {
+            crate::integrator::finish_step(&self.model, &mut self.data);
+        }
+    }
+
+    /// True after [`Env::step_deferred`] until the step is completed ([`Env::complete_step`]).
+    pub fn forward_pending(&self) -> bool {
+        self.forward_pending
     }
 
     /// Step with fascicle excitations (one per muscle; values outside [0, 1] are clipped and
@@ -600,16 +638,25 @@ impl Env {
         for (d, s) in self.excitation.iter_mut().zip(excitation) {
             *d = s.clamp(0.0, 1.0);
         }
-        Ok(self.step_excitations(clipped))
+        Ok(self.step_excitations(clipped, false))
     }
 
-    /// One step with `self.excitation` (checked and in [0, 1]) and the task's report.
-    fn step_excitations(&mut self, clipped: usize) -> Transition {
+    /// One step with `self.excitation` (checked and in [0, 1]) and the task's report; with
+    /// `defer`, the muscles' forward stage is left pending ([`Env::step_deferred`]).
+    fn step_excitations(&mut self, clipped: usize, defer: bool) -> Transition {
+        // A step left pending first: this one assembles from its muscle arrays.
+        self.complete_step();
         // The new excitations become the simulation's (also when it has diverged and does not
         // step: they are the last action's), the last step's stay for the reward's change term.
         std::mem::swap(&mut self.excitation, &mut self.data.excitation);
         if self.data.divergence.is_none() {
-            crate::integrator::step_in_range(&self.model, &self.params, &mut self.data);
+            let (model, params) = (&self.model, &self.params);
+            if defer {
+                crate::integrator::step_in_range_deferred(model, params, &mut self.data);
+                self.forward_pending = true;
+            } else {
+                crate::integrator::step_in_range(model, params, &mut self.data);
+            }
             self.episode_steps += 1;
         }
         let fault = self.data.divergence.map(Fault::Diverged);
@@ -660,10 +707,19 @@ impl Env {
         self.task.target()
     }
 
-    /// Full state snapshot.
+    /// Full state snapshot (of a step left pending, completed on a copy: the environment is
+    /// not changed).
     pub fn snapshot(&self) -> StateSnapshot {
         let model = &self.model;
-        let data = &self.data;
+        let completed;
+        let data = if self.forward_pending {
+            let mut d = self.data.clone();
+            crate::integrator::finish_step(model, &mut d);
+            completed = d;
+            &completed
+        } else {
+            &self.data
+        };
         let bodies = (0..model.bodies.name.len())
             .map(|b| {
                 let (v, w) = data.body_velocity(model, crate::BodyId(b));
@@ -784,6 +840,7 @@ impl Env {
         }
         self.data.divergence = None;
         crate::forward(&model, &mut self.data);
+        self.forward_pending = false;
         // FDAT starts a new approach from the pose just set.
         self.tracker.reset();
         self.observe();
@@ -831,6 +888,7 @@ impl Env {
 
     /// FDAT excitations (one per fascicle) for the current state and target, without stepping.
     pub fn track(&mut self) -> Result<crate::fdat::TrackResult, crate::fdat::FdatError> {
+        self.complete_step();
         if self.data.divergence.is_some() {
             return Err(crate::fdat::FdatError::Singular);
         }
@@ -864,11 +922,12 @@ impl Env {
     ) -> Result<(Transition, crate::fdat::TrackResult), crate::fdat::FdatError> {
         let r = self.track()?;
         self.excitation.copy_from_slice(&r.excitation);
-        Ok((self.step_excitations(0), r))
+        Ok((self.step_excitations(0, false), r))
     }
 
     /// Mutable access to the simulation data and model together, for controllers (FDAT).
     pub fn parts_mut(&mut self) -> (&Arc<Model>, &SimParams, &mut Data) {
+        self.complete_step();
         (&self.model, &self.params, &mut self.data)
     }
 }
