@@ -133,6 +133,57 @@ async fn batch_results_equal_one_by_one_results_json_and_binary() {
     }
 }
 
+/// `artisynth_env_steps_completed_between_total` from `/metrics`.
+async fn completed_between(app: &Router) -> u64 {
+    let m = call(app, "GET", "/metrics", None).await.ok();
+    let text = String::from_utf8(m.body.to_vec()).expect("utf-8");
+    text.lines()
+        .find_map(|l| l.strip_prefix("artisynth_env_steps_completed_between_total "))
+        .and_then(|v| v.parse().ok())
+        .expect("the counter")
+}
+
+/// The steps a batch leaves pending are completed by the job after its answer (the counter
+/// reaches every step of the batch while the client waits), and the environments' full states
+/// (muscle lengths, speeds and forces included) are then those of environments stepped one by
+/// one.
+#[tokio::test]
+async fn steps_a_batch_leaves_are_completed_between_requests() {
+    let (app, _) = test_app(settings());
+    let n = 4;
+    let single = make(&app, "lumbar-spine", n, 3, 100).await;
+    let batch = make(&app, "lumbar-spine", n, 3, 100).await;
+    let mut gen = Actions::new(9);
+    for round in 1..=3u64 {
+        let actions: Vec<Vec<f64>> = (0..n).map(|_| gen.next(210)).collect();
+        for (id, a) in single.iter().zip(&actions) {
+            let path = format!("/envs/{id}/step");
+            call(&app, "POST", &path, Some(json!({"action": a})))
+                .await
+                .ok();
+        }
+        let body = json!({"ids": batch, "actions": actions});
+        call(&app, "POST", "/batch/step", Some(body)).await.ok();
+        let want = n as u64 * round;
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+        while completed_between(&app).await < want {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "round {round}: the steps were not completed"
+            );
+            tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+        }
+        assert_eq!(completed_between(&app).await, want, "round {round}");
+        for (a, b) in single.iter().zip(&batch) {
+            let (pa, pb) = (format!("/envs/{a}/state"), format!("/envs/{b}/state"));
+            let sa = call(&app, "GET", &pa, None).await.ok().json();
+            let sb = call(&app, "GET", &pb, None).await.ok().json();
+            assert_eq!(sa["muscles"], sb["muscles"], "round {round}");
+            assert_eq!(sa["bodies"], sb["bodies"], "round {round}");
+        }
+    }
+}
+
 #[tokio::test]
 async fn batch_reset_equals_single_resets() {
     let (app, _) = test_app(settings());
