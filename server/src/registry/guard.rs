@@ -12,7 +12,7 @@
 //!   environment; one that cannot be recovered is dropped.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use sim::env::{Env, ResetInfo, StepInfo, Target, Transition};
 
@@ -113,47 +113,55 @@ impl Registry {
     }
 
     /// Make the next reset's target draw of `slot`'s environment now ([`Env::prepare_reset`]),
-    /// if nothing else holds the environment and it is not faulted: for the time between
-    /// requests, so that the reset that ends its episode (an autoreset, or a reset without a
-    /// seed) takes the draw instead of making it. It waits for nothing (an environment in use is
-    /// skipped), does not mark the slot used, and changes no result. A panic faults the
-    /// environment as any other would.
+    /// between requests ([`Registry::between_requests`]), so that the reset that ends its
+    /// episode (an autoreset, or a reset without a seed) takes the draw instead of making it.
     pub fn prepare_reset(&self, slot: &Slot) {
-        let Ok(env) = slot.env.try_lock() else {
-            return;
-        };
-        let prepared = self.guarded_locked(slot, env, |env, faulted| {
-            if !faulted {
-                env.prepare_reset();
-            }
-            !faulted
-        });
-        if prepared == Ok(true) {
-            self.stats.prepared_draws.fetch_add(1, Ordering::Relaxed);
-        }
+        self.between_requests(
+            slot,
+            &self.stats.prepared_draws,
+            |env| !env.reset_prepared(),
+            Env::prepare_reset,
+        );
     }
 
     /// Complete a step that a batch left pending on `slot`'s environment
-    /// ([`Env::complete_step`]: the muscles' forward stage of its new state), if nothing else
-    /// holds the environment and it is not faulted: for the time between requests, while the
-    /// client works. Like [`Registry::prepare_reset`] it waits for nothing, does not mark the
-    /// slot used and changes no result (the next step completes it otherwise); a panic faults
-    /// the environment as any other would. True when it completed one.
+    /// ([`Env::complete_step`]: the muscles' forward stage of its new state), between requests
+    /// ([`Registry::between_requests`]); otherwise its next step completes it. True when it
+    /// completed one.
     pub fn complete_step(&self, slot: &Slot) -> bool {
+        self.between_requests(
+            slot,
+            &self.stats.completed_steps,
+            Env::forward_pending,
+            Env::complete_step,
+        )
+    }
+
+    /// Work for the time between requests on `slot`'s environment, done only if nothing else
+    /// holds it (it waits for nothing), `due` says there is some, and it is not faulted; counted
+    /// in `done` and true when it ran. It does not mark the slot used and must change no
+    /// result; a panic faults the environment as any other would.
+    fn between_requests(
+        &self,
+        slot: &Slot,
+        done: &AtomicU64,
+        due: impl FnOnce(&Env) -> bool,
+        work: impl FnOnce(&mut Env),
+    ) -> bool {
         let Ok(env) = slot.env.try_lock() else {
             return false;
         };
-        if !env.forward_pending() {
+        if !due(&env) {
             return false;
         }
-        let done = self.guarded_locked(slot, env, |env, faulted| {
+        let ran = self.guarded_locked(slot, env, |env, faulted| {
             if !faulted {
-                env.complete_step();
+                work(env);
             }
             !faulted
         });
-        if done == Ok(true) {
-            self.stats.completed_steps.fetch_add(1, Ordering::Relaxed);
+        if ran == Ok(true) {
+            done.fetch_add(1, Ordering::Relaxed);
             return true;
         }
         false
