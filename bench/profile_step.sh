@@ -1,19 +1,25 @@
 #!/usr/bin/env bash
 # Where the instructions of one 10 ms lumbar-spine step go: callgrind on `sim-tool bench-step`
-# (release build), collecting only inside `sim::integrator::step_in_range` (what `step` runs after
-# its input check; a pattern that also matched `step` itself would toggle collection on there and
-# off again inside it), printed as inclusive instructions per step
-# for the step's stages. Usage: bench/profile_step.sh [SIM_TOOL] [STEPS]
+# (release build), collecting only inside `sim::integrator::step` (the input check, then
+# `step_in_range`, which the compiler inlines into it; a pattern that matched both would toggle
+# collection on in the one and off again in the other), printed as inclusive instructions per
+# step for the step's stages. The script stops with an error when nothing was collected (e.g. when
+# the function was renamed or inlined away). Usage: bench/profile_step.sh [SIM_TOOL] [STEPS]
 # (default target/release/sim-tool, 400 steps; needs valgrind).
 set -euo pipefail
 tool=${1:-target/release/sim-tool}
 steps=${2:-400}
 out=$(mktemp /tmp/callgrind.step.XXXXXX)
-valgrind --tool=callgrind --callgrind-out-file="$out" --toggle-collect='sim::integrator::step_in_range' \
+valgrind --tool=callgrind --callgrind-out-file="$out" --toggle-collect='sim::integrator::step' \
     "$tool" bench-step --model lumbar-spine --steps "$steps" >/dev/null 2>&1
 # A function's inclusive cost is split over entries "FILE:FUNCTION" (FILE being each source file
 # whose code was inlined into it); the entry of the file it is called as holds the whole cost,
 # so take the largest entry per function name.
+if ! grep -qE '^summary: [1-9]' "$out"; then
+    echo "profile_step.sh: nothing collected inside sim::integrator::step" >&2
+    rm -f "$out"
+    exit 1
+fi
 callgrind_annotate --inclusive=yes --threshold=100 --show-percs=no "$out" 2>/dev/null |
     awk -v steps="$steps" '
     /PROGRAM TOTALS/ { gsub(",", "", $1); total = $1; next }
