@@ -12,14 +12,14 @@ steps=${2:-400}
 out=$(mktemp /tmp/callgrind.step.XXXXXX)
 valgrind --tool=callgrind --callgrind-out-file="$out" --toggle-collect='sim::integrator::step' \
     "$tool" bench-step --model lumbar-spine --steps "$steps" >/dev/null 2>&1
-# A function's inclusive cost is split over entries "FILE:FUNCTION" (FILE being each source file
-# whose code was inlined into it); the entry of the file it is called as holds the whole cost,
-# so take the largest entry per function name.
 if ! grep -qE '^summary: [1-9]' "$out"; then
     echo "profile_step.sh: nothing collected inside sim::integrator::step" >&2
     rm -f "$out"
     exit 1
 fi
+# A function's inclusive cost is split over entries "FILE:FUNCTION" (FILE being each source file
+# whose code was inlined into it); the entry of the file it is called as holds the whole cost,
+# so take the largest entry per function name.
 callgrind_annotate --inclusive=yes --threshold=100 --show-percs=no "$out" 2>/dev/null |
     awk -v steps="$steps" '
     /PROGRAM TOTALS/ { gsub(",", "", $1); total = $1; next }
