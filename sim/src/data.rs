@@ -71,8 +71,6 @@ pub struct Data {
     /// Scratch: each spring's frames and deflection at the poses of the step being assembled,
     /// `[n_springs]`.
     pub(crate) spring_states: Vec<crate::kinematics::SpringState>,
-    /// The muscles' scales for the force functions (from the model's constants).
-    pub(crate) muscle_scales: crate::muscle::MuscleScales,
 
     /// Scratch: FDAT's copy of the step's system, `[nv * nv]`, factored in place by its
     /// linearization (`fdat::linearize`). A step assembles and factors its own system in the
@@ -137,7 +135,6 @@ impl Data {
             length_jacobian: vec![0.0; nm * nv],
             touched: vec![0; nm],
             spring_states,
-            muscle_scales: crate::muscle::MuscleScales::new(&crate::forward::muscle_arrays(model)),
             system: vec![0.0; nv * nv],
             pivots: vec![0; nv],
             rhs: vec![0.0; nv],

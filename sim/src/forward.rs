@@ -286,7 +286,7 @@ fn muscle_forces_inline(model: &Model, data: &mut Data) {
     match model.muscle_defaults.tendon {
         TendonModel::Rigid => tendon_parts_batch(
             &muscle_arrays(model),
-            &data.muscle_scales,
+            &data.layout.muscle_scales,
             &data.muscle_length,
             &data.muscle_velocity,
             &mut data.muscle_parts,

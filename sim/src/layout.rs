@@ -1,6 +1,7 @@
 //! What the forward stage and the step derive from a model's structure alone: where each
 //! muscle's path points go, which blocks each muscle can reach, the unpacked points of the paths
-//! of points only, the one-segment muscles' groups and the muscle pair lists. Built once per
+//! of points only, the one-segment muscles' groups, the muscle pair lists and the muscles' force
+//! scales. Built once per
 //! model ([`Layout::new`]) and shared by every simulation of it ([`Layout::shared`]): one copy
 //! per server instead of one per environment, which keeps it in cache while a batch steps many
 //! environments.
@@ -14,6 +15,7 @@ use crate::forward::StraightPoint;
 use crate::integrator::MusclePairs;
 use crate::model::derived::DerivedCache;
 use crate::model::{BodyId, PathElement};
+use crate::muscle::MuscleScales;
 use crate::one_segment::OneSegmentMuscles;
 use crate::Model;
 
@@ -40,6 +42,8 @@ pub(crate) struct Layout {
     /// muscles' assembly ([`crate::warm`]): the first of its lowest reach block, the one eight
     /// on (the next line; the last if that is nearer) and the last of its highest, `[n_muscles]`.
     pub row_lines: Vec<[u32; 3]>,
+    /// The muscles' scales for the force functions, from the model's constants.
+    pub muscle_scales: MuscleScales,
 }
 
 impl Layout {
@@ -87,6 +91,7 @@ impl Layout {
             one_segment,
             muscle_pairs,
             row_lines,
+            muscle_scales: MuscleScales::new(&crate::forward::muscle_arrays(model)),
         }
     }
 

@@ -213,7 +213,7 @@ fn rigid_tendon_forces(model: &Model, data: &Data) -> (Vec<f64>, Vec<f64>) {
     // All muscles at once (the same bits as `tendon_parts` one at a time).
     crate::muscle::tendon_parts_batch(
         &crate::forward::muscle_arrays(model),
-        &data.muscle_scales,
+        &data.layout.muscle_scales,
         &data.muscle_length,
         &vec![0.0; nm],
         &mut parts,
