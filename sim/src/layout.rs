@@ -1,10 +1,9 @@
-//! What the forward stage and the step derive from a model's structure alone: where each
-//! muscle's path points go, which blocks each muscle can reach, the unpacked points of the paths
-//! of points only, the one-segment muscles' groups, the muscle pair lists and the muscles' force
-//! scales. Built once per
-//! model ([`Layout::new`]) and shared by every simulation of it ([`Layout::shared`]): one copy
-//! per server instead of one per environment, which keeps it in cache while a batch steps many
-//! environments.
+//! What the forward stage and the step derive from a model alone: where each muscle's path
+//! points go, which blocks each muscle can reach, the unpacked points of the paths of points
+//! only, the one-segment muscles' groups, the muscle pair lists and the muscles' force scales.
+//! Built once per model ([`Layout::new`]) and shared by every simulation of it
+//! ([`Layout::shared`]): one copy per server instead of one per environment, which keeps it in
+//! cache while a batch steps many environments.
 
 use std::sync::Arc;
 
