@@ -3,7 +3,7 @@
 # other, both running `bench-step` at once, then the CPUs swapped; prints B's time over A's for
 # each run and their median. On a shared machine whose two CPUs are hardware threads of one core
 # (bench/shared_caches.sh), a neighbour's load moves both builds' times together, so these
-# ratios spread far less than those of runs one after the other (docs/benchmarks.md).
+# ratios spread far less than those of runs one after the other (docs/benchmarks-history.md).
 # Usage: bench/ab_step.sh A_SIM_TOOL B_SIM_TOOL [ROUNDS (6)] [STEPS (20000)] [CPU_A CPU_B (0 1)]
 set -euo pipefail
 a=$1 b=$2 rounds=${3:-6} steps=${4:-20000} c0=${5:-0} c1=${6:-1}

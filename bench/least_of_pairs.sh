@@ -2,8 +2,8 @@
 # Two sim-tool builds timed in turn on one CPU, many short runs each: prints each build's least
 # time per step, their ratio (B / A) and the median of the per-pair ratios. On a shared machine a
 # neighbour only ever adds time, so the least of many short runs is the steadiest estimate of a
-# build's own speed (a build against itself: within 1.5 %, docs/benchmarks.md); bench/ab_step.sh
-# runs the two at once instead, one per CPU.
+# build's own speed (a build against itself: within 1.5 %, docs/benchmarks-history.md);
+# bench/ab_step.sh runs the two at once instead, one per CPU.
 # Usage: bench/least_of_pairs.sh A_SIM_TOOL B_SIM_TOOL [PAIRS (30)] [STEPS (3000)] [CPU (1)]
 set -euo pipefail
 a=$1 b=$2 pairs=${3:-30} steps=${4:-3000} cpu=${5:-1}

@@ -13,7 +13,7 @@ every row; the best of the repeats is reported for each:
   one independent MyoTorso trajectory per thread), as total 10 ms control steps per second.
   Both are timed around their stepping only, the model loaded and the simulations made before.
   One ``sim-tool bench-step`` process per core, timed from outside (their start-up included),
-  is a row of its own: the measure of the runs before 2026-12-24 18:00 UTC (docs/benchmarks.md);
+  is a row of its own: the measure of the runs before 2026-12-24 18:00 UTC (docs/benchmarks-history.md);
 - MyoSuite ``myoTorsoPoseFixed-v0`` (PyPI ``myosuite``, which pins gymnasium < 1.3, so it runs
   in a venv of its own given by ``--myosuite-venv`` or ``$MYOSUITE_VENV``; the rows are skipped
   with a message when there is none): one env stepped in-process with random actions (its env

@@ -136,7 +136,7 @@ class ArtiSynthVectorEnv(VectorEnv[Obs, Act, NDArray[Any]]):
             sub-blocks, one batch request each). With 2, the server steps one half while the
             client encodes or decodes the other, which hides part of the client's time; the
             results are the same (every environment steps on its own). On two cores it did not
-            pay reliably (docs/benchmarks.md), so the default is 1.
+            pay reliably (docs/benchmarks-history.md), so the default is 1.
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012 (gymnasium declares it so)

@@ -2,7 +2,7 @@
 //! steps a batch but without HTTP: on T threads (each taking a contiguous share of the
 //! environments), random actions, an environment reset (its stream going on) when its episode
 //! ends. Comparing N = 1 with N = 64 on one thread shows what stepping each environment out of
-//! cache costs (docs/benchmarks.md).
+//! cache costs (docs/benchmarks-history.md).
 //!
 //! `cargo run --release -p artisynth-sim --example envs_in_turn -- N THREADS ROUNDS`
 //! (each environment is stepped ROUNDS times after three warm-up rounds).

@@ -59,7 +59,7 @@ pub struct Data {
     /// row (as many as the widest path slot). The points are not kept: written for every
     /// muscle at every step and read back only by a state snapshot, they would be some 30 kB of
     /// stores per step, out of the cache among many simulations stepped in turn
-    /// (docs/benchmarks.md); [`Data::muscle_path`] computes them again.
+    /// (docs/benchmarks-history.md); [`Data::muscle_path`] computes them again.
     pub(crate) path_scratch: Vec<PathPoint>,
     /// The model's layout (path slots, reach masks, unpacked paths, pair lists), shared by the
     /// simulations of one model.

@@ -97,7 +97,7 @@ pub fn advance_activation(model: &Model, params: &SimParams, data: &mut Data) {
 /// that steps, not of the simulation. The matrix is assembled afresh at every step, so a copy
 /// per simulation would only cost, among many simulations stepped in turn, its 120 cache lines
 /// fetched for the zero fill and written back later; one per thread stays in the cache
-/// (docs/benchmarks.md).
+/// (docs/benchmarks-history.md).
 #[derive(Debug, Default)]
 struct StepSystem {
     /// `A`, rows [`system_stride`] apart, the padding columns zero (what [`lu_factor_padded`]

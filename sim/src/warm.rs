@@ -6,8 +6,8 @@
 //! the others have pushed its arrays out of the caches. Arrays read in order are fetched ahead by
 //! the processor itself; the blocks of the rows are not (each muscle's blocks lie where its
 //! path's bodies put them), and the assembly waited on memory muscle after muscle
-//! (docs/benchmarks.md). The requests are hints only: a prefetch never faults and changes no
-//! value, so results are the same bits with or without them.
+//! (docs/benchmarks-history.md). The requests are hints only: a prefetch never faults and
+//! changes no value, so results are the same bits with or without them.
 
 /// How many muscles ahead of a loop the rows are requested.
 pub(crate) const AHEAD: usize = 8;

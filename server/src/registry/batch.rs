@@ -140,7 +140,7 @@ impl Registry {
     /// left before the batch of its reset: the budget is the largest `ceil(k / (r - 1))`. So
     /// the draws spread evenly over the episode (the environments of a vector env end their
     /// episodes together) and each batch's share stays small enough to run while the client
-    /// works between batches (docs/benchmarks.md). Unknown ids are left out.
+    /// works between batches (docs/benchmarks-history.md). Unknown ids are left out.
     pub fn resets_to_prepare(&self, caller: Caller, ids: &[u64]) -> Vec<Arc<Slot>> {
         use std::sync::atomic::Ordering::Relaxed;
         let mut open: Vec<(u32, Arc<Slot>)> = ids
