@@ -69,36 +69,69 @@ fn wrap_circle(
     );
     let perp = |v: Vector2<f64>| Vector2::new(-v.y, v.x);
     let turn = |v: Vector2<f64>, c: f64, s: f64| v * c + perp(v) * s;
-    // Counter-clockwise (increasing angle) and clockwise candidates: (t1, t2, arc angle), the arc
-    // running counter-clockwise from t1 to t2, or clockwise.
-    let ccw = {
-        let (t1, t2) = (turn(ph, cp, sp), turn(qh, cq, -sq));
-        (t1, t2, ccw_angle(&t1, &t2))
-    };
-    let cw = {
-        let (t1, t2) = (turn(ph, cp, -sp), turn(qh, cq, sq));
-        (t1, t2, ccw_angle(&t2, &t1))
-    };
+    // Counter-clockwise (increasing angle) and clockwise candidates: (t1, t2), the arc running
+    // counter-clockwise from t1 to t2, or clockwise. Each arc's half angle is known from its two
+    // tangent directions (`HalfAngle`), which is all the choice between them needs; only the
+    // chosen arc's angle is computed.
+    let ccw = (turn(ph, cp, sp), turn(qh, cq, -sq));
+    let cw = (turn(ph, cp, -sp), turn(qh, cq, sq));
+    let (half_c, half_w) = (HalfAngle::new(&ccw.0, &ccw.1), HalfAngle::new(&cw.1, &cw.0));
     let pick_ccw = match side {
         Some(s) => {
             // The side whose arc midpoint points more towards the side point.
-            let (sin_c, cos_c) = (0.5 * ccw.2).sin_cos();
-            let (sin_w, cos_w) = (0.5 * cw.2).sin_cos();
-            let dccw = s.dot(&turn(ccw.0, cos_c, sin_c));
-            let dcw = s.dot(&turn(cw.0, cos_w, -sin_w));
+            let dccw = s.dot(&turn(ccw.0, half_c.cos, half_c.sin));
+            let dcw = s.dot(&turn(cw.0, half_w.cos, -half_w.sin));
             // A tie (both midpoints equally towards the side point, up to rounding) goes to the
             // shorter arc.
             if (dccw - dcw).abs() <= 1e-12 * s.norm() {
-                ccw.2 <= cw.2
+                half_c.order() <= half_w.order()
             } else {
                 dccw > dcw
             }
         }
-        None => ccw.2 <= cw.2,
+        None => half_c.order() <= half_w.order(),
     };
-    let (u1, u2, arc) = if pick_ccw { ccw } else { cw };
+    let (u1, u2, arc) = if pick_ccw {
+        (ccw.0, ccw.1, ccw_angle(&ccw.0, &ccw.1))
+    } else {
+        (cw.0, cw.1, ccw_angle(&cw.1, &cw.0))
+    };
     let (t1, t2) = (u1 * r, u2 * r);
     Some((t1, t2, arc))
+}
+
+/// The sine and cosine of half the counter-clockwise angle from unit direction `a` to unit
+/// direction `b` (the angle in [0, 2 pi), so the half angle in [0, pi)), from the chord and the
+/// sum of the two directions: `|b - a| = 2 sin(theta / 2)` and `|a + b| = 2 |cos(theta / 2)|`,
+/// the cosine negative past half a turn. Both are off by no more than the directions' own
+/// rounding (a few units in the last place, absolute), so a midpoint turned by them is as
+/// accurate as one turned by `sin_cos` of the half angle, at any angle.
+#[derive(Debug, Clone, Copy)]
+struct HalfAngle {
+    sin: f64,
+    cos: f64,
+}
+
+impl HalfAngle {
+    #[inline(always)]
+    fn new(a: &Vector2<f64>, b: &Vector2<f64>) -> Self {
+        let sin = 0.5 * (b - a).norm();
+        let cos = 0.5 * (a + b).norm();
+        let past_half_turn = a.x * b.y - a.y * b.x < 0.0;
+        Self {
+            sin,
+            cos: if past_half_turn { -cos } else { cos },
+        }
+    }
+
+    /// A number that grows with the angle, from 0 (no turn) to 2 (a full turn): the half
+    /// angle's pseudo-angle `1 - cos / (|cos| + sin)`. Its slope in the half angle is between
+    /// 1/2 and 1, so it orders two arcs as their angles do down to the rounding of the
+    /// directions.
+    #[inline(always)]
+    fn order(&self) -> f64 {
+        1.0 - self.cos / (self.cos.abs() + self.sin)
+    }
 }
 
 /// The counter-clockwise angle from direction `a` to direction `b`, in [0, 2 pi).
@@ -267,6 +300,56 @@ mod tests {
             if let Some(w) = wrap_cylinder(&p, &q, None, 0.4) {
                 assert!(path_len(&p, &q, &w) >= (q - p).norm() - 1e-12);
             }
+        }
+    }
+
+    /// The half angle's sine and cosine from the chord are those of `sin_cos` to a few units in
+    /// the last place, and its order is that of the angles, at every angle from no turn to a
+    /// full one, the ends and half a turn included.
+    #[test]
+    fn half_angles_from_the_chord_match_the_trigonometric_ones() {
+        let dir = |t: f64| Vector2::new(t.cos(), t.sin());
+        let mut angles: Vec<f64> = (0..2000)
+            .map(|k| k as f64 * std::f64::consts::TAU / 2000.0)
+            .collect();
+        let pi = std::f64::consts::PI;
+        angles.extend([
+            1e-9,
+            1e-5,
+            pi - 1e-9,
+            pi + 1e-9,
+            std::f64::consts::TAU - 1e-9,
+        ]);
+        let mut seen: Vec<(f64, f64)> = Vec::new();
+        for (k, &theta) in angles.iter().enumerate() {
+            // Start directions spread around the circle.
+            let a = dir(0.37 * k as f64);
+            let b = Vector2::new(
+                a.x * theta.cos() - a.y * theta.sin(),
+                a.x * theta.sin() + a.y * theta.cos(),
+            );
+            let h = HalfAngle::new(&a, &b);
+            let angle = ccw_angle(&a, &b);
+            let (sin, cos) = (0.5 * angle).sin_cos();
+            assert!(
+                (h.sin - sin).abs() < 1e-15,
+                "sin at {theta}: {} vs {sin}",
+                h.sin
+            );
+            assert!(
+                (h.cos - cos).abs() < 1e-15,
+                "cos at {theta}: {} vs {cos}",
+                h.cos
+            );
+            seen.push((angle, h.order()));
+        }
+        seen.sort_by(|x, y| x.0.total_cmp(&y.0));
+        for pair in seen.windows(2) {
+            let ((a0, k0), (a1, k1)) = (pair[0], pair[1]);
+            assert!(
+                a1 - a0 < 1e-12 || k1 > k0,
+                "angles {a0} < {a1} ordered {k0} >= {k1}"
+            );
         }
     }
 }
