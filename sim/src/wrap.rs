@@ -324,10 +324,7 @@ mod tests {
         for (k, &theta) in angles.iter().enumerate() {
             // Start directions spread around the circle.
             let a = dir(0.37 * k as f64);
-            let b = Vector2::new(
-                a.x * theta.cos() - a.y * theta.sin(),
-                a.x * theta.sin() + a.y * theta.cos(),
-            );
+            let b = nalgebra::Rotation2::new(theta) * a;
             let h = HalfAngle::new(&a, &b);
             let angle = ccw_angle(&a, &b);
             let (sin, cos) = (0.5 * angle).sin_cos();
