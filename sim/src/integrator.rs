@@ -14,12 +14,15 @@
 //! term are left out of the matrix (they are evaluated exactly in Q). Activation advances first,
 //! with the exact first-order update, so the excitation acts through the new activation.
 
+use std::sync::Arc;
+
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::avx::avx_dispatch;
 use crate::data::{Data, Divergence};
 use crate::forward::gather_velocity;
 use crate::kinematics::{Pose, SpringState};
+use crate::layout::Layout;
 use crate::linalg::{lu_factor_padded, lu_solve_padded, padded_stride};
 use crate::math::skew;
 use crate::model::{BodyId, Model, SpringId};
@@ -928,6 +931,100 @@ pub fn finish_step(model: &Model, data: &mut Data) -> Option<Divergence> {
     data.divergence
 }
 
+/// A step begun with the muscles' forward stage of the state before it still to do: that stage
+/// ([`finish_step`]'s work) and then [`step_in_range_deferred`]'s, with the stage's arrays
+/// (lengths, speeds, forces and their parts, length Jacobian rows, touched masks) in scratch of
+/// the stepping thread instead of in `data`. Among many simulations stepped in turn (a server's
+/// batch), `data`'s own copy of those arrays (67 kB for the spine) would be out of the cache:
+/// each line fetched before the stage writes it, and again when the assembly reads it. The
+/// thread's copy stays in cache from one simulation to the next (docs/benchmarks.md).
+///
+/// `data`'s own muscle arrays are left as they were: of an earlier state, and the stage of the
+/// new one is still to do, as after [`step_in_range_deferred`] (the caller keeps track, as
+/// `sim::env::Env` does; [`finish_step`] brings them up to date). The state is the bits of
+/// [`finish_step`] then [`step_in_range_deferred`]. Returns false when the step was not taken:
+/// the simulation had diverged, or the stage's muscle forces are not finite (the divergence is
+/// then set).
+pub fn step_in_range_fused(model: &Model, params: &SimParams, data: &mut Data) -> bool {
+    if data.divergence.is_some() {
+        return false;
+    }
+    // Out of the thread-local while it is lent to `data`: a panic in between leaves `data` with
+    // arrays laid out for it, and the thread makes new ones at its next step.
+    let mut scratch = STEP_MUSCLES.take().unwrap_or_default();
+    scratch.fit(data);
+    scratch.exchange(data);
+    crate::forward::forward_muscles(model, data);
+    data.divergence = check_muscle_forces(data);
+    let stepped = data.divergence.is_none();
+    if stepped {
+        step_dynamics(model, params, data);
+    }
+    scratch.exchange(data);
+    STEP_MUSCLES.set(Some(scratch));
+    stepped
+}
+
+/// The muscles' forward-stage arrays of [`step_in_range_fused`], scratch of the stepping thread,
+/// laid out for the simulations of one [`crate::layout::Layout`] (the last it served).
+#[derive(Debug, Default)]
+struct StepMuscles {
+    /// The layout the arrays are sized and zeroed for.
+    layout: Option<Arc<Layout>>,
+    length: Vec<f64>,
+    velocity: Vec<f64>,
+    force: Vec<f64>,
+    parts: Vec<crate::muscle::TendonParts>,
+    length_jacobian: Vec<f64>,
+    touched: Vec<u64>,
+}
+
+impl StepMuscles {
+    /// Ready for `data`'s layout. The stage writes each Jacobian row only within the muscle's
+    /// reach (the rest stays zero), so for another layout the rows start from zero.
+    fn fit(&mut self, data: &Data) {
+        if self
+            .layout
+            .as_ref()
+            .is_some_and(|l| Arc::ptr_eq(l, &data.layout))
+        {
+            return;
+        }
+        let fresh = |v: &mut Vec<f64>, n: usize| {
+            v.clear();
+            v.resize(n, 0.0);
+        };
+        fresh(&mut self.length, data.muscle_length.len());
+        fresh(&mut self.velocity, data.muscle_velocity.len());
+        fresh(&mut self.force, data.muscle_force.len());
+        fresh(&mut self.length_jacobian, data.length_jacobian.len());
+        self.parts.clear();
+        self.parts.resize(
+            data.muscle_parts.len(),
+            crate::muscle::TendonParts::default(),
+        );
+        self.touched.clear();
+        self.touched.resize(data.touched.len(), 0);
+        self.layout = Some(Arc::clone(&data.layout));
+    }
+
+    /// These arrays for `data`'s (which takes these, this takes its own), each a swap of two
+    /// vectors.
+    fn exchange(&mut self, data: &mut Data) {
+        std::mem::swap(&mut self.length, &mut data.muscle_length);
+        std::mem::swap(&mut self.velocity, &mut data.muscle_velocity);
+        std::mem::swap(&mut self.force, &mut data.muscle_force);
+        std::mem::swap(&mut self.parts, &mut data.muscle_parts);
+        std::mem::swap(&mut self.length_jacobian, &mut data.length_jacobian);
+        std::mem::swap(&mut self.touched, &mut data.touched);
+    }
+}
+
+thread_local! {
+    /// This thread's [`StepMuscles`] (taken by [`step_in_range_fused`] while it runs).
+    static STEP_MUSCLES: std::cell::Cell<Option<StepMuscles>> = const { std::cell::Cell::new(None) };
+}
+
 /// The step up to the muscles' forward stage: activation, the linear system and its solve, the
 /// new state, the kinematic bodies placed, the clock, and the state's divergence check. False
 /// when the system was singular (the state is then unchanged and the simulation diverged).
@@ -1067,6 +1164,54 @@ mod tests {
                     "padding"
                 );
             }
+        }
+    }
+
+    /// A fused step ([`step_in_range_fused`]) gives the bits of a whole step ([`step_in_range`])
+    /// and leaves the simulation's own muscle arrays as they were; two models stepped in turn on
+    /// one thread (the scratch laid out afresh at each switch) each keep their bits.
+    #[test]
+    fn fused_steps_give_the_bits_of_whole_steps() {
+        let spine = crate::model::builtin::load("lumbar-spine").expect("model");
+        let p2p = crate::model::builtin::load("point2point").expect("model");
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let state = |d: &Data| {
+            let mut s = d.activation.clone();
+            for p in &d.poses {
+                s.extend(p.position.iter().chain(p.rotation.coords.iter()));
+            }
+            for (v, w) in d.com_velocity.iter().zip(&d.angular_velocity) {
+                s.extend(v.iter().chain(w.iter()));
+            }
+            bits(&s)
+        };
+        let mut runs: Vec<_> = [&spine, &p2p]
+            .into_iter()
+            .map(|model| {
+                let eager = Data::new_shared(model);
+                let own = bits(&eager.length_jacobian);
+                let params = SimParams::with_timestep(model.timestep);
+                (model, params, eager.clone(), eager, own)
+            })
+            .collect();
+        for s in 0..12 {
+            for (model, params, eager, fused, own) in runs.iter_mut() {
+                for (m, e) in eager.excitation.iter_mut().enumerate() {
+                    *e = ((m * 7 + s * 5) % 13) as f64 / 12.0;
+                }
+                fused.excitation.clone_from(&eager.excitation);
+                step_in_range(model, params, eager);
+                assert!(step_in_range_fused(model, params, fused), "step {s}");
+                assert_eq!(state(eager), state(fused), "step {s}");
+                assert_eq!(*own, bits(&fused.length_jacobian), "step {s}: its own rows");
+            }
+        }
+        for (model, _, eager, fused, own) in runs.iter_mut() {
+            finish_step(model, fused);
+            assert_ne!(*own, bits(&fused.length_jacobian), "the posture moved");
+            assert_eq!(bits(&eager.length_jacobian), bits(&fused.length_jacobian));
+            assert_eq!(bits(&eager.muscle_force), bits(&fused.muscle_force));
+            assert!(eager.muscle_force.iter().any(|f| *f > 0.0));
         }
     }
 }

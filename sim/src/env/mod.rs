@@ -312,7 +312,7 @@ pub struct Env {
     /// The next reset's draw, made ahead by [`Env::prepare_reset`].
     prepared: Option<PreparedDraw>,
     /// True after [`Env::step_deferred`] until [`Env::complete_step`]: the muscles' paths,
-    /// lengths, speeds and forces in `data` are still those of the state before the step.
+    /// lengths, speeds and forces in `data` are still those of an earlier state.
     forward_pending: bool,
 }
 
@@ -436,7 +436,7 @@ impl Env {
     ///
     /// After [`Env::step_deferred`], until [`Env::complete_step`] (which every other method that
     /// reads them runs first), the muscle arrays (paths, lengths, speeds, forces) are those of
-    /// the state before that step; [`Env::forward_pending`] tells.
+    /// an earlier state; [`Env::forward_pending`] tells.
     pub fn data(&self) -> &Data {
         &self.data
     }
@@ -607,7 +607,9 @@ impl Env {
     /// transition needs) for [`Env::complete_step`]. A server steps a batch so and completes
     /// the steps between requests, while the client works, on a core that would wait otherwise.
     /// The trajectory is the same bits: the next step, [`Env::snapshot`], FDAT and
-    /// [`Env::parts_mut`] complete a pending step first, and a reset or a new state drops it.
+    /// [`Env::parts_mut`] complete a pending step first (a deferred next step in the stepping
+    /// thread's scratch, `integrator::step_in_range_fused`, leaving its own pending), and a reset
+    /// or a new state drops it.
     /// One thing comes a step later: non-finite muscle forces with a finite state (a degenerate
     /// path), which [`Env::step`] reports at once as a divergence, are found when the step is
     /// completed and reported by the next step (which then does not step).
@@ -644,12 +646,22 @@ impl Env {
     /// One step with `self.excitation` (checked and in [0, 1]) and the task's report; with
     /// `defer`, the muscles' forward stage is left pending ([`Env::step_deferred`]).
     fn step_excitations(&mut self, clipped: usize, defer: bool) -> Transition {
-        // A step left pending first: this one assembles from its muscle arrays.
-        self.complete_step();
+        // A deferred step after a deferred step does the one left pending in the stepping
+        // thread's scratch, and leaves its own pending (`integrator::step_in_range_fused`).
+        // Otherwise a step left pending is completed first: this one assembles from its arrays.
+        let fused = defer && self.forward_pending && self.data.divergence.is_none();
+        if !fused {
+            self.complete_step();
+        }
         // The new excitations become the simulation's (also when it has diverged and does not
         // step: they are the last action's), the last step's stay for the reward's change term.
         std::mem::swap(&mut self.excitation, &mut self.data.excitation);
-        if self.data.divergence.is_none() {
+        if fused {
+            let (model, params) = (&self.model, &self.params);
+            if crate::integrator::step_in_range_fused(model, params, &mut self.data) {
+                self.episode_steps += 1;
+            }
+        } else if self.data.divergence.is_none() {
             let (model, params) = (&self.model, &self.params);
             if defer {
                 crate::integrator::step_in_range_deferred(model, params, &mut self.data);
