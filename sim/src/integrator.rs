@@ -954,8 +954,7 @@ pub fn step_in_range_fused(model: &Model, params: &SimParams, data: &mut Data) -
     let mut scratch = STEP_MUSCLES.take().unwrap_or_default();
     scratch.fit(data);
     scratch.exchange(data);
-    crate::forward::forward_muscles(model, data);
-    data.divergence = check_muscle_forces(data);
+    finish_step(model, data);
     let stepped = data.divergence.is_none();
     if stepped {
         step_dynamics(model, params, data);
@@ -990,21 +989,16 @@ impl StepMuscles {
         {
             return;
         }
-        let fresh = |v: &mut Vec<f64>, n: usize| {
+        fn zeroed<T: Clone + Default>(v: &mut Vec<T>, n: usize) {
             v.clear();
-            v.resize(n, 0.0);
-        };
-        fresh(&mut self.length, data.muscle_length.len());
-        fresh(&mut self.velocity, data.muscle_velocity.len());
-        fresh(&mut self.force, data.muscle_force.len());
-        fresh(&mut self.length_jacobian, data.length_jacobian.len());
-        self.parts.clear();
-        self.parts.resize(
-            data.muscle_parts.len(),
-            crate::muscle::TendonParts::default(),
-        );
-        self.touched.clear();
-        self.touched.resize(data.touched.len(), 0);
+            v.resize(n, T::default());
+        }
+        zeroed(&mut self.length, data.muscle_length.len());
+        zeroed(&mut self.velocity, data.muscle_velocity.len());
+        zeroed(&mut self.force, data.muscle_force.len());
+        zeroed(&mut self.parts, data.muscle_parts.len());
+        zeroed(&mut self.length_jacobian, data.length_jacobian.len());
+        zeroed(&mut self.touched, data.touched.len());
         self.layout = Some(Arc::clone(&data.layout));
     }
 
