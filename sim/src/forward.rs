@@ -84,6 +84,7 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
         points_only,
         straight_points,
         one_segment,
+        point_paths,
         ..
     } = &**layout;
     let (poses, force_map) = (&poses[..], &*force_map);
@@ -96,19 +97,32 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
         nv,
         SPEEDS.then_some((&qdot[..], &mut muscle_velocity[..])),
     );
+    point_paths.update(
+        poses,
+        force_map,
+        muscle_length,
+        length_jacobian,
+        nv,
+        |m, row| {
+            touched[m] = touched_blocks(reach[m], row);
+            if SPEEDS {
+                muscle_velocity[m] = row_speed(row, touched[m], &qdot);
+            }
+        },
+    );
     let muscles = path_slot
         .windows(2)
         .zip(reach.iter())
         .zip(points_only.iter())
-        .zip(one_segment.member.iter())
+        .zip(one_segment.member.iter().zip(&point_paths.member))
         .zip(touched.iter_mut())
         .zip(muscle_length.iter_mut())
         .zip(length_jacobian.chunks_exact_mut(nv))
         .zip(muscle_velocity.iter_mut());
-    for (m, (((((((slots, &reach), &straight), &grouped), touched), length), row), speed)) in
+    for (m, (((((((slots, &reach), &straight), (&one, &points)), touched), length), row), speed)) in
         muscles.enumerate()
     {
-        if grouped {
+        if one || points {
             continue;
         }
         let (start, end) = (slots[0], slots[1]);

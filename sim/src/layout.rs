@@ -16,6 +16,7 @@ use crate::model::derived::DerivedCache;
 use crate::model::{BodyId, PathElement};
 use crate::muscle::MuscleScales;
 use crate::one_segment::OneSegmentMuscles;
+use crate::point_paths::PointPathGroups;
 use crate::Model;
 
 /// A model's layout (see the module docs).
@@ -35,6 +36,9 @@ pub(crate) struct Layout {
     /// The muscles whose path is one segment from a fixed body to a dynamic one, in groups of
     /// four.
     pub one_segment: OneSegmentMuscles,
+    /// The other muscles whose paths are points only on dynamic or fixed bodies, in groups of
+    /// up to four with the same bodies point by point.
+    pub point_paths: PointPathGroups,
     /// The muscles of each pair of reachable blocks, for the muscles' `J^T W J`.
     pub muscle_pairs: MusclePairs,
     /// Per muscle, the entries of its Jacobian row whose lines are requested ahead of the
@@ -80,6 +84,12 @@ impl Layout {
         }
         let reach: Vec<u64> = (0..nm).map(|m| crate::path::reach_mask(model, m)).collect();
         let one_segment = OneSegmentMuscles::new(&path_slot, &points_only, &straight_points);
+        let point_paths = PointPathGroups::new(
+            &path_slot,
+            &points_only,
+            &straight_points,
+            &one_segment.member,
+        );
         let muscle_pairs = MusclePairs::new(model, &reach);
         let row_lines = reach.iter().map(|&r| crate::warm::reach_lines(r)).collect();
         Self {
@@ -88,6 +98,7 @@ impl Layout {
             points_only,
             straight_points,
             one_segment,
+            point_paths,
             muscle_pairs,
             row_lines,
             muscle_scales: MuscleScales::new(&crate::forward::muscle_arrays(model)),

@@ -44,6 +44,7 @@ mod one_segment;
 pub mod params;
 pub mod passive;
 pub mod path;
+mod point_paths;
 pub mod qp;
 pub mod statics;
 mod warm;
