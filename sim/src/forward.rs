@@ -100,15 +100,12 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
     point_paths.update(
         poses,
         force_map,
+        reach,
         muscle_length,
+        touched,
         length_jacobian,
         nv,
-        |m, row| {
-            touched[m] = touched_blocks(reach[m], row);
-            if SPEEDS {
-                muscle_velocity[m] = row_speed(row, touched[m], &qdot);
-            }
-        },
+        SPEEDS.then_some((&qdot[..], &mut muscle_velocity[..])),
     );
     let muscles = path_slot
         .windows(2)
@@ -175,7 +172,7 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
 /// A muscle's lengthening speed `row . u` over its touched blocks only (the row is zero
 /// elsewhere), in index order.
 #[inline(always)]
-fn row_speed(row: &[f64], touched: u64, u: &[f64]) -> f64 {
+pub(crate) fn row_speed(row: &[f64], touched: u64, u: &[f64]) -> f64 {
     let mut ldot = 0.0;
     let mut mask = touched;
     while mask != 0 {
@@ -194,7 +191,7 @@ fn row_speed(row: &[f64], touched: u64, u: &[f64]) -> f64 {
 
 /// The blocks of `reach` where `row` is not zero, as a mask.
 #[inline(always)]
-fn touched_blocks(reach: u64, row: &[f64]) -> u64 {
+pub(crate) fn touched_blocks(reach: u64, row: &[f64]) -> u64 {
     let mut mask = 0u64;
     for_blocks(reach, |b| {
         if row[b..b + 6].iter().any(|x| *x != 0.0) {

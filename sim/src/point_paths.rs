@@ -16,7 +16,7 @@
 use nalgebra::Vector3;
 
 use crate::coords::{ForceMap, Target};
-use crate::forward::StraightPoint;
+use crate::forward::{row_speed, touched_blocks, StraightPoint};
 use crate::kinematics::Pose;
 use crate::model::BodyId;
 
@@ -104,23 +104,47 @@ impl PointPathGroups {
         Self { groups, member }
     }
 
-    /// Lengths and length Jacobian rows (`nv` wide) of the grouped muscles, from `poses` and
-    /// the centres of mass of `force_map`. Each grouped muscle's row is written on its reach
-    /// blocks only (the blocks of its points' dynamic bodies): the caller zeroes nothing for
-    /// it, and takes the touched masks and speeds from the rows.
-    /// (The path points are not kept: [`crate::Data::muscle_path`].)
+    /// Lengths, length Jacobian rows (`nv` wide), touched masks and, with `speeds` (the
+    /// generalized velocities and the muscles' speeds), lengthening speeds of the grouped
+    /// muscles, from `poses` and the centres of mass of `force_map`. Each grouped muscle's row
+    /// is written on its reach blocks (`reach`: the blocks of its points' dynamic bodies), so
+    /// the caller zeroes nothing for it. (The path points are not kept:
+    /// [`crate::Data::muscle_path`].)
+    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     pub(crate) fn update(
         &self,
         poses: &[Pose],
         force_map: &ForceMap,
+        reach: &[u64],
         muscle_length: &mut [f64],
+        touched: &mut [u64],
         jacobian: &mut [f64],
         nv: usize,
-        mut each: impl FnMut(usize, &[f64]),
+        mut speeds: Option<(&[f64], &mut [f64])>,
     ) {
+        // The blocks' sums, zero between groups (each group zeroes the blocks it used).
+        let mut acc = [[[0.0; LANES]; 6]; MAX_BLOCKS];
         for g in &self.groups {
-            g.update(poses, force_map, muscle_length, jacobian, nv, &mut each);
+            let length = lane_sums(g, poses, force_map, &mut acc);
+            for l in 0..g.len {
+                let m = g.muscles[l];
+                muscle_length[m] = length[l];
+                let row = &mut jacobian[m * nv..(m + 1) * nv];
+                for (b, &o) in g.offsets.iter().enumerate() {
+                    let dst: &mut [f64; 6] = (&mut row[o..o + 6]).try_into().expect("six");
+                    for k in 0..6 {
+                        dst[k] = acc[b][k][l];
+                    }
+                }
+                touched[m] = touched_blocks(reach[m], row);
+                if let Some((u, speed)) = speeds.as_mut() {
+                    speed[m] = row_speed(row, touched[m], u);
+                }
+            }
+            for sums in &mut acc[..g.offsets.len()] {
+                *sums = [[0.0; LANES]; 6];
+            }
         }
     }
 }
@@ -155,33 +179,6 @@ impl<const N: usize> Group<N> {
             len: chunk.len(),
             points: group_points,
             offsets,
-        }
-    }
-
-    /// [`PointPathGroups::update`] for this group's muscles.
-    #[inline(always)]
-    fn update(
-        &self,
-        poses: &[Pose],
-        force_map: &ForceMap,
-        muscle_length: &mut [f64],
-        jacobian: &mut [f64],
-        nv: usize,
-        each: &mut impl FnMut(usize, &[f64]),
-    ) {
-        let mut acc = [[[0.0; N]; 6]; MAX_BLOCKS];
-        let length = lane_sums(self, poses, force_map, &mut acc);
-        for l in 0..self.len {
-            let m = self.muscles[l];
-            muscle_length[m] = length[l];
-            let row = &mut jacobian[m * nv..(m + 1) * nv];
-            for (b, &o) in self.offsets.iter().enumerate() {
-                let dst: &mut [f64; 6] = (&mut row[o..o + 6]).try_into().expect("six");
-                for k in 0..6 {
-                    dst[k] = acc[b][k][l];
-                }
-            }
-            each(m, row);
         }
     }
 }
