@@ -35,6 +35,7 @@ pub mod fdat;
 pub mod forward;
 pub mod integrator;
 pub mod kinematics;
+mod lanes;
 mod layout;
 pub mod linalg;
 pub mod math;

@@ -13,6 +13,7 @@ use nalgebra::Vector3;
 use crate::coords::{ForceMap, Target};
 use crate::forward::StraightPoint;
 use crate::kinematics::Pose;
+use crate::lanes::{lanes, moment, norm, transform};
 use crate::model::BodyId;
 
 /// Muscles per group.
@@ -186,9 +187,8 @@ fn segment(g: &Group, fixed: &Pose, moving: &Pose, com: &Vector3<f64>) -> Segmen
         (fixed, moving)
     };
     let d: [Lanes; 3] = std::array::from_fn(|i| lanes(|l| x1[i][l] - x0[i][l]));
-    // (x^2 + y^2) + z^2, as nalgebra's norm.
-    let n = lanes(|l| (d[0][l] * d[0][l] + d[1][l] * d[1][l] + d[2][l] * d[2][l]).sqrt());
-    let inv = lanes(|l| 1.0 / n[l]);
+    let n = norm(&d);
+    let inv: Lanes = lanes(|l| 1.0 / n[l]);
     let u: [Lanes; 3] = std::array::from_fn(|i| lanes(|l| d[i][l] * inv[l]));
     // The force on the moving end: along the segment towards the other end.
     let (f, r) = if g.moving_first {
@@ -196,12 +196,7 @@ fn segment(g: &Group, fixed: &Pose, moving: &Pose, com: &Vector3<f64>) -> Segmen
     } else {
         (u, x1)
     };
-    let rc: [Lanes; 3] = std::array::from_fn(|i| lanes(|l| r[i][l] - com[i]));
-    let t = [
-        lanes(|l| rc[1][l] * f[2][l] - rc[2][l] * f[1][l]),
-        lanes(|l| rc[2][l] * f[0][l] - rc[0][l] * f[2][l]),
-        lanes(|l| rc[0][l] * f[1][l] - rc[1][l] * f[0][l]),
-    ];
+    let t = moment(&r, com, &f);
     Segment { n, f, t }
 }
 
@@ -253,25 +248,6 @@ unsafe fn segment_avx(g: &Group, fixed: &Pose, moving: &Pose, com: &Vector3<f64>
         f: f.map(store),
         t: t.map(store),
     }
-}
-
-/// `f(l)` for each lane.
-#[inline(always)]
-fn lanes(f: impl Fn(usize) -> f64) -> Lanes {
-    std::array::from_fn(f)
-}
-
-/// World coordinates of four points of one body, as `Pose::point` computes them (nalgebra's
-/// matrix-vector product: column by column).
-#[inline(always)]
-fn transform(pose: &Pose, local: &[Lanes; 3]) -> [Lanes; 3] {
-    let (m, p) = (&pose.matrix, &pose.position);
-    std::array::from_fn(|i| {
-        lanes(|l| {
-            let y = m[(i, 0)] * local[0][l] + m[(i, 1)] * local[1][l] + m[(i, 2)] * local[2][l];
-            p[i] + y
-        })
-    })
 }
 
 #[cfg(test)]

@@ -18,6 +18,7 @@ use nalgebra::Vector3;
 use crate::coords::{ForceMap, Target};
 use crate::forward::{row_speed, touched_blocks, StraightPoint};
 use crate::kinematics::Pose;
+use crate::lanes::{lanes, moment, norm, transform};
 use crate::model::BodyId;
 
 /// Muscles per group (one AVX register of lanes; groups of two in four lanes took less time
@@ -212,8 +213,7 @@ fn lane_sums<const N: usize>(
         let x = transform(&poses[p.body.0], &p.local);
         if let Some((a, xa)) = prev {
             let d: [[f64; N]; 3] = std::array::from_fn(|i| lanes(|l| x[i][l] - xa[i][l]));
-            // (x^2 + y^2) + z^2, as nalgebra's norm.
-            let n = lanes(|l| (d[0][l] * d[0][l] + d[1][l] * d[1][l] + d[2][l] * d[2][l]).sqrt());
+            let n = norm(&d);
             length = lanes(|l| length[l] + n[l]);
             // A segment between two points of one body adds nothing; a zero-length one has no
             // direction and adds nothing either (lane by lane).
@@ -246,35 +246,11 @@ fn add_end<const N: usize>(
     com: &Vector3<f64>,
     tiny: [bool; N],
 ) {
-    let rc: [[f64; N]; 3] = std::array::from_fn(|i| lanes(|l| r[i][l] - com[i]));
-    let t = [
-        lanes(|l| rc[1][l] * f[2][l] - rc[2][l] * f[1][l]),
-        lanes(|l| rc[2][l] * f[0][l] - rc[0][l] * f[2][l]),
-        lanes(|l| rc[0][l] * f[1][l] - rc[1][l] * f[0][l]),
-    ];
+    let t = moment(r, com, f);
     let parts = [&f[0], &f[1], &f[2], &t[0], &t[1], &t[2]];
     for (s, v) in sums.iter_mut().zip(parts) {
         *s = lanes(|l| if tiny[l] { s[l] } else { s[l] + v[l] });
     }
-}
-
-/// `f(l)` for each lane.
-#[inline(always)]
-fn lanes<const N: usize>(f: impl Fn(usize) -> f64) -> [f64; N] {
-    std::array::from_fn(f)
-}
-
-/// World coordinates of `N` points of one body, as `Pose::point` computes them (nalgebra's
-/// matrix-vector product: column by column).
-#[inline(always)]
-fn transform<const N: usize>(pose: &Pose, local: &[[f64; N]; 3]) -> [[f64; N]; 3] {
-    let (m, p) = (&pose.matrix, &pose.position);
-    std::array::from_fn(|i| {
-        lanes(|l| {
-            let y = m[(i, 0)] * local[0][l] + m[(i, 1)] * local[1][l] + m[(i, 2)] * local[2][l];
-            p[i] + y
-        })
-    })
 }
 
 #[cfg(test)]
