@@ -37,7 +37,7 @@ fn coupling_frame(model: &Model, poses: &[Pose], i: usize) -> CouplingFrame {
 }
 
 /// (world axis, body origin, world spring axis) of a kinematic coupling.
-type CouplingFrame = (Vector3<f64>, Vector3<f64>, Vector3<f64>);
+pub(crate) type CouplingFrame = (Vector3<f64>, Vector3<f64>, Vector3<f64>);
 
 /// The one point-force map, with the pose-derived quantities supplied by the caller: `com(b)` is
 /// body `b`'s world centre of mass, `frame(i)` coupling `i`'s [`CouplingFrame`].
@@ -138,6 +138,12 @@ impl ForceMap {
     #[inline]
     pub fn com(&self, body: BodyId) -> Vector3<f64> {
         self.com[body.0]
+    }
+
+    /// Coupling `i`'s frame at the poses of the last [`ForceMap::update`].
+    #[inline]
+    pub(crate) fn coupling(&self, i: usize) -> CouplingFrame {
+        self.coupling[i]
     }
 
     /// Recompute from `poses`.

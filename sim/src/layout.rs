@@ -85,6 +85,7 @@ impl Layout {
         let reach: Vec<u64> = (0..nm).map(|m| crate::path::reach_mask(model, m)).collect();
         let one_segment = OneSegmentMuscles::new(&path_slot, &points_only, &straight_points);
         let point_paths = PointPathGroups::new(
+            model,
             &path_slot,
             &points_only,
             &straight_points,

@@ -1,17 +1,18 @@
 //! Muscles whose paths are points only and that share their bodies point by point (the left and
 //! right fascicles of one muscle, mostly), done four at a time for the forward stage
-//! ([`crate::forward::path_update`]): the multi-point paths and the two-point paths between two
-//! dynamic bodies, that is, the point-only paths that [`crate::one_segment`] does not take and
-//! that touch no kinematic body.
+//! ([`crate::forward::path_update`]): the point-only paths that [`crate::one_segment`] does not
+//! take, that is the multi-point paths, the two-point paths between two vertebrae and those on
+//! the rib cage (a kinematic body riding on a vertebra).
 //!
-//! The four lanes of a group share the bodies of each point, so the poses and centres of mass are
-//! shared and only the attachment points differ: the points' body coordinates are kept lane by
-//! lane. Each lane does the operations of the general pass (`forward::straight_path`) in the same
-//! order: the points' world positions, then segment by segment the length and, for a segment
-//! between two bodies, the force and moment of each end, the far end first, added to the end's
-//! block of the length Jacobian row. The sums are kept per block in the lanes (from zero, in
-//! the segments' order, as the row's entries take them) and written to each muscle's row at the
-//! end, so the results are the same bits.
+//! The four lanes of a group share the bodies of each point, so the poses, centres of mass and
+//! coupling frames are shared and only the attachment points differ: the points' body
+//! coordinates are kept lane by lane. Each lane does the operations of the general pass
+//! (`forward::straight_path`, with `coords::map_point_force` for a point on a kinematic body) in
+//! the same order: the points' world positions, then segment by segment the length and, for a
+//! segment between two bodies, the force and moment of each end, the far end first, added to the
+//! blocks of the length Jacobian row it reaches. The sums are kept per block in the lanes (from
+//! zero, in the segments' order, as the row's entries take them) and written to each muscle's
+//! row at the end, so the results are the same bits.
 
 use nalgebra::Vector3;
 
@@ -19,7 +20,8 @@ use crate::coords::{ForceMap, Target};
 use crate::forward::{row_speed, touched_blocks, StraightPoint};
 use crate::kinematics::Pose;
 use crate::lanes::{lanes, moment, norm, transform};
-use crate::model::BodyId;
+use crate::model::{BodyId, BodyKind};
+use crate::Model;
 
 /// Muscles per group (one AVX register of lanes; groups of two in four lanes took less time
 /// than in two, docs/benchmarks.md).
@@ -34,10 +36,33 @@ const MAX_BLOCKS: usize = 6;
 struct GroupPoint<const N: usize> {
     /// The body.
     body: BodyId,
-    /// Which of the group's blocks a force on it goes to (`None`: the body absorbs it).
-    block: Option<usize>,
+    /// Where a force on it goes.
+    end: End,
     /// Body coordinates of each lane's point, by component.
     local: [[f64; N]; 3],
+}
+
+/// Where a force at a group's point goes, as `coords::map_point_force` sends it; blocks are
+/// indices into the group's `offsets`.
+#[derive(Debug, Clone, Copy)]
+enum End {
+    /// Nowhere: a fixed body, or a dynamic one without coordinates.
+    Absorbed,
+    /// A dynamic body's block.
+    Block(usize),
+    /// A kinematic body: the force and its moment to the block of the body it rides on, and the
+    /// torque of its extra rotation to the blocks of the driving spring's child and parent.
+    Riding {
+        /// Its coupling.
+        coupling: usize,
+        /// The body it rides on (dynamic or fixed).
+        parent: BodyId,
+        parent_block: Option<usize>,
+        child_block: Option<usize>,
+        spring_parent_block: Option<usize>,
+        /// Extra rotation per unit of the spring's rotation component.
+        ratio: f64,
+    },
 }
 
 /// Up to `N` muscles whose paths are points only, on the same bodies point by point.
@@ -62,11 +87,13 @@ pub(crate) struct PointPathGroups {
 }
 
 impl PointPathGroups {
-    /// The groups of the muscles whose paths are points only (`points_only`, their points in
-    /// `points[path_slot[m]..path_slot[m + 1]]`), that `taken` leaves and whose points are on
-    /// dynamic or fixed bodies only, grouped by the bodies of their points. A path alone in its
-    /// signature is grouped too (its lane arithmetic is still vector arithmetic).
+    /// The groups of `model`'s muscles whose paths are points only (`points_only`, their points
+    /// in `points[path_slot[m]..path_slot[m + 1]]`) and that `taken` leaves, grouped by the
+    /// bodies of their points. Left out: paths with a point on a kinematic body that rides on
+    /// another kinematic body, and paths that reach more than [`MAX_BLOCKS`] blocks. A path
+    /// alone in its signature is grouped too (its lane arithmetic is still vector arithmetic).
     pub(crate) fn new(
+        model: &Model,
         path_slot: &[usize],
         points_only: &[bool],
         points: &[StraightPoint],
@@ -74,32 +101,32 @@ impl PointPathGroups {
     ) -> Self {
         let nm = points_only.len();
         let mut member = vec![false; nm];
-        // The bodies and targets of a path's points, and its muscles, in order of first
-        // appearance.
-        let mut keys: Vec<Vec<(BodyId, Target)>> = Vec::new();
+        // The bodies of a path's points (with where their forces go and the blocks they
+        // reach), and its muscles, in order of first appearance.
+        let mut keys: Vec<(Vec<BodyId>, Vec<End>, Vec<usize>)> = Vec::new();
         let mut lists: Vec<Vec<usize>> = Vec::new();
         for m in (0..nm).filter(|&m| points_only[m] && !taken[m]) {
             let pts = &points[path_slot[m]..path_slot[m + 1]];
-            if pts.len() < 2 || pts.iter().any(|p| p.target == Target::Kinematic) {
+            if pts.len() < 2 {
                 continue;
             }
-            let key: Vec<(BodyId, Target)> = pts.iter().map(|p| (p.body, p.target)).collect();
-            if block_offsets(&key).len() > MAX_BLOCKS {
+            let bodies: Vec<BodyId> = pts.iter().map(|p| p.body).collect();
+            let Some((ends, offsets)) = ends_of(model, pts) else {
                 continue;
-            }
+            };
             member[m] = true;
-            match keys.iter().position(|k| *k == key) {
+            match keys.iter().position(|k| k.0 == bodies) {
                 Some(i) => lists[i].push(m),
                 None => {
-                    keys.push(key);
+                    keys.push((bodies, ends, offsets));
                     lists.push(vec![m]);
                 }
             }
         }
         let groups = (keys.iter().zip(&lists))
-            .flat_map(|(key, list)| {
+            .flat_map(|((_, ends, offsets), list)| {
                 list.chunks(LANES)
-                    .map(|c| Group::new(key, c, path_slot, points))
+                    .map(|c| Group::new(ends, offsets, c, path_slot, points))
             })
             .collect();
         Self { groups, member }
@@ -108,7 +135,7 @@ impl PointPathGroups {
     /// Lengths, length Jacobian rows (`nv` wide), touched masks and, with `speeds` (the
     /// generalized velocities and the muscles' speeds), lengthening speeds of the grouped
     /// muscles, from `poses` and the centres of mass of `force_map`. Each grouped muscle's row
-    /// is written on its reach blocks (`reach`: the blocks of its points' dynamic bodies), so
+    /// is written on its reach blocks (`reach`: the blocks its points' forces can reach), so
     /// the caller zeroes nothing for it. (The path points are not kept:
     /// [`crate::Data::muscle_path`].)
     #[allow(clippy::too_many_arguments)]
@@ -151,25 +178,22 @@ impl PointPathGroups {
 }
 
 impl<const N: usize> Group<N> {
-    /// The group of `chunk` (at most `N` muscles of signature `key`; the lanes beyond repeat
-    /// its first).
+    /// The group of `chunk` (at most `N` muscles whose points go to `ends`, reaching the blocks
+    /// `offsets`; the lanes beyond repeat its first).
     fn new(
-        key: &[(BodyId, Target)],
+        ends: &[End],
+        offsets: &[usize],
         chunk: &[usize],
         path_slot: &[usize],
         points: &[StraightPoint],
     ) -> Self {
-        let offsets = block_offsets(key);
         let lane = |l: usize| chunk[if l < chunk.len() { l } else { 0 }];
-        let group_points = key
+        let group_points = ends
             .iter()
             .enumerate()
-            .map(|(k, &(body, target))| GroupPoint {
-                body,
-                block: match target {
-                    Target::Dynamic(o) => offsets.iter().position(|x| *x == o),
-                    _ => None,
-                },
+            .map(|(k, &end)| GroupPoint {
+                body: points[path_slot[chunk[0]] + k].body,
+                end,
                 local: std::array::from_fn(|i| {
                     std::array::from_fn(|l| points[path_slot[lane(l)] + k].local[i])
                 }),
@@ -179,23 +203,52 @@ impl<const N: usize> Group<N> {
             muscles: std::array::from_fn(lane),
             len: chunk.len(),
             points: group_points,
-            offsets,
+            offsets: offsets.to_vec(),
         }
     }
 }
 
-/// The first generalized velocity of each dynamic body among a signature's points, in order of
-/// first appearance.
-fn block_offsets(key: &[(BodyId, Target)]) -> Vec<usize> {
-    let mut offsets = Vec::new();
-    for (_, t) in key {
-        if let Target::Dynamic(o) = *t {
-            if !offsets.contains(&o) {
+/// Where the forces at `points` go, and the first generalized velocity of each block they
+/// reach, in order of first appearance; `None` when a point's body rides on a kinematic body
+/// or the blocks are more than [`MAX_BLOCKS`].
+fn ends_of(model: &Model, points: &[StraightPoint]) -> Option<(Vec<End>, Vec<usize>)> {
+    let mut offsets: Vec<usize> = Vec::new();
+    let mut block = |body: BodyId| -> Option<usize> {
+        let o = 6 * model.bodies.dof_index[body.0]?;
+        Some(match offsets.iter().position(|x| *x == o) {
+            Some(i) => i,
+            None => {
                 offsets.push(o);
+                offsets.len() - 1
             }
-        }
+        })
+    };
+    let mut ends = Vec::with_capacity(points.len());
+    for p in points {
+        ends.push(match p.target {
+            Target::Nothing => End::Absorbed,
+            Target::Dynamic(_) => End::Block(block(p.body)?),
+            Target::Kinematic => match model.couplings.iter().position(|c| c.body == p.body) {
+                None => End::Absorbed,
+                Some(i) => {
+                    let c = &model.couplings[i];
+                    if model.bodies.kind[c.parent.0] == BodyKind::Kinematic {
+                        return None;
+                    }
+                    let sp = &model.springs;
+                    End::Riding {
+                        coupling: i,
+                        parent: c.parent,
+                        parent_block: block(c.parent),
+                        child_block: block(sp.child[c.spring.0]),
+                        spring_parent_block: block(sp.parent[c.spring.0]),
+                        ratio: c.ratio,
+                    }
+                }
+            },
+        });
     }
-    offsets
+    (offsets.len() <= MAX_BLOCKS).then_some((ends, offsets))
 }
 
 /// The lane arithmetic of a group: the paths' lengths, and into `acc` each block's six sums of
@@ -222,13 +275,9 @@ fn lane_sums<const N: usize>(
                 let u: [[f64; N]; 3] = std::array::from_fn(|i| lanes(|l| d[i][l] * inv[l]));
                 let tiny = n.map(|v| v < 1e-12);
                 // The far end pulls along the segment, the near end the other way.
-                if let Some(b) = p.block {
-                    add_end(&mut acc[b], &x, &u, &force_map.com(p.body), tiny);
-                }
-                if let Some(b) = a.block {
-                    let neg: [[f64; N]; 3] = u.map(|c| c.map(|v| -v));
-                    add_end(&mut acc[b], &xa, &neg, &force_map.com(a.body), tiny);
-                }
+                add_end(acc, &p.end, p.body, &x, &u, force_map, tiny);
+                let neg: [[f64; N]; 3] = u.map(|c| c.map(|v| -v));
+                add_end(acc, &a.end, a.body, &xa, &neg, force_map, tiny);
             }
         }
         prev = Some((p, x));
@@ -236,10 +285,65 @@ fn lane_sums<const N: usize>(
     length
 }
 
-/// `sums += [f, (r - com) x f]` in the lanes not `tiny`, as `ForceMap::add_to` adds a force
-/// and its moment to a dynamic body's block (nalgebra's cross product).
+/// A force `f` at world point `r` on `body` (going to `end`) added to the block sums in the
+/// lanes not `tiny`, as `ForceMap::add_to` adds it to a row.
 #[inline(always)]
 fn add_end<const N: usize>(
+    acc: &mut [[[f64; N]; 6]; MAX_BLOCKS],
+    end: &End,
+    body: BodyId,
+    r: &[[f64; N]; 3],
+    f: &[[f64; N]; 3],
+    force_map: &ForceMap,
+    tiny: [bool; N],
+) {
+    match *end {
+        End::Absorbed => {}
+        End::Block(b) => add_force(&mut acc[b], r, f, &force_map.com(body), tiny),
+        End::Riding {
+            coupling,
+            parent,
+            parent_block,
+            child_block,
+            spring_parent_block,
+            ratio,
+        } => {
+            // The rigid part: the point moves with the parent.
+            if let Some(b) = parent_block {
+                add_force(&mut acc[b], r, f, &force_map.com(parent), tiny);
+            }
+            // The extra rotation's torque, `e s` on the spring's child and `-e s` on its
+            // parent, with `s = ratio (axis x (r - origin)) . f` (none where s is zero).
+            let (axis, origin, e) = force_map.coupling(coupling);
+            let ro: [[f64; N]; 3] = std::array::from_fn(|i| lanes(|l| r[i][l] - origin[i]));
+            let c: [[f64; N]; 3] = [
+                lanes(|l| axis[1] * ro[2][l] - axis[2] * ro[1][l]),
+                lanes(|l| axis[2] * ro[0][l] - axis[0] * ro[2][l]),
+                lanes(|l| axis[0] * ro[1][l] - axis[1] * ro[0][l]),
+            ];
+            let s: [f64; N] =
+                lanes(|l| ratio * (c[0][l] * f[0][l] + c[1][l] * f[1][l] + c[2][l] * f[2][l]));
+            let skip: [bool; N] = std::array::from_fn(|l| tiny[l] || s[l] == 0.0);
+            if let Some(b) = child_block {
+                for j in 0..3 {
+                    let t: [f64; N] = lanes(|l| e[j] * s[l]);
+                    add_lanes(&mut acc[b][3 + j], &t, skip);
+                }
+            }
+            if let Some(b) = spring_parent_block {
+                for j in 0..3 {
+                    let t: [f64; N] = lanes(|l| -e[j] * s[l]);
+                    add_lanes(&mut acc[b][3 + j], &t, skip);
+                }
+            }
+        }
+    }
+}
+
+/// `sums += [f, (r - com) x f]` in the lanes not `tiny`: a force and its moment on a dynamic
+/// body's block.
+#[inline(always)]
+fn add_force<const N: usize>(
     sums: &mut [[f64; N]; 6],
     r: &[[f64; N]; 3],
     f: &[[f64; N]; 3],
@@ -249,12 +353,19 @@ fn add_end<const N: usize>(
     let t = moment(r, com, f);
     let parts = [&f[0], &f[1], &f[2], &t[0], &t[1], &t[2]];
     for (s, v) in sums.iter_mut().zip(parts) {
-        *s = lanes(|l| if tiny[l] { s[l] } else { s[l] + v[l] });
+        add_lanes(s, v, tiny);
     }
+}
+
+/// `s += v` in the lanes not `skip`.
+#[inline(always)]
+fn add_lanes<const N: usize>(s: &mut [f64; N], v: &[f64; N], skip: [bool; N]) {
+    *s = lanes(|l| if skip[l] { s[l] } else { s[l] + v[l] });
 }
 
 #[cfg(test)]
 mod tests {
+    use super::End;
     use crate::data::Data;
     use crate::forward::straight_path;
     use crate::path::PathPoint;
@@ -289,7 +400,7 @@ mod tests {
 
     /// Every muscle of the point-path groups has the length, Jacobian row and touched mask,
     /// bit for bit, of the general pass over path points, at bent postures; and the groups take
-    /// the multi-point muscles of the lumbar spine.
+    /// the lumbar spine's multi-point muscles and those on the rib cage (a kinematic body).
     #[test]
     fn groups_match_the_general_pass() {
         let model = crate::model::builtin::load("lumbar-spine").expect("model");
@@ -298,7 +409,12 @@ mod tests {
         let nm = model.num_muscles();
         let member = data.layout.point_paths.member.clone();
         let grouped = member.iter().filter(|&&g| g).count();
-        assert!(grouped >= 40, "only {grouped} point-path muscles");
+        assert!(grouped >= 70, "only {grouped} point-path muscles");
+        let groups = &data.layout.point_paths.groups;
+        let riding = (groups.iter().flat_map(|g| &g.points))
+            .filter(|p| matches!(p.end, End::Riding { .. }))
+            .count();
+        assert!(riding > 0, "no group has a point on the rib cage");
         for m in (0..nm).filter(|&m| member[m]) {
             assert!(!data.layout.one_segment.member[m], "muscle {m} in both");
         }
