@@ -1,4 +1,4 @@
-//! Muscles whose path is one straight segment between a fixed body and a dynamic one (124 of the
+//! Muscles whose path is one straight segment between a fixed body and a dynamic one (106 of the
 //! lumbar spine's 210), done four at a time for the forward stage
 //! ([`crate::forward::path_update`]).
 //!
