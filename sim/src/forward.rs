@@ -319,6 +319,37 @@ fn muscle_forces_inline(model: &Model, data: &mut Data) {
     }
 }
 
+/// Test helper: muscle `m`'s path points, length, Jacobian row and touched mask in `data` equal,
+/// bit for bit, what the general pass over its path points ([`straight_path`]) gives (for the
+/// grouped passes' tests).
+#[cfg(test)]
+pub(crate) fn assert_matches_straight_path(model: &Model, data: &Data, m: usize) {
+    let nv = model.nv();
+    let (a, b) = (data.path_slots()[m], data.path_slots()[m + 1]);
+    let mut out = vec![crate::path::PathPoint::default(); b - a];
+    let mut row = vec![0.0; nv];
+    let length = straight_path(
+        model,
+        &data.poses,
+        &data.force_map,
+        &data.layout.straight_points[a..b],
+        &mut out,
+        &mut row,
+    );
+    assert_eq!(data.muscle_path(model, m), out, "muscle {m}");
+    assert_eq!(
+        data.muscle_length[m].to_bits(),
+        length.to_bits(),
+        "muscle {m}"
+    );
+    let mine = &data.length_jacobian[m * nv..(m + 1) * nv];
+    let bits = |r: &[f64]| r.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(mine), bits(&row), "muscle {m}");
+    let nonzero = (0..nv / 6).filter(|&k| row[6 * k..6 * k + 6].iter().any(|x| *x != 0.0));
+    let mask = nonzero.fold(0u64, |acc, k| acc | 1 << k);
+    assert_eq!(data.touched[m], mask, "muscle {m}");
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -254,8 +254,7 @@ unsafe fn segment_avx(g: &Group, fixed: &Pose, moving: &Pose, com: &Vector3<f64>
 mod tests {
     use super::*;
     use crate::data::Data;
-    use crate::forward::straight_path;
-    use crate::path::PathPoint;
+    use crate::forward::assert_matches_straight_path;
 
     /// Every grouped muscle's path points, length, Jacobian row and touched mask equal, bit for
     /// bit, what the general pass over path points gives, at bent postures (and the portable
@@ -265,7 +264,7 @@ mod tests {
         let model = crate::model::builtin::load("lumbar-spine").expect("model");
         let params = crate::SimParams::with_timestep(model.timestep);
         let mut data = Data::new(&model);
-        let (nm, nv) = (model.num_muscles(), model.nv());
+        let nm = model.num_muscles();
         let grouped = data
             .layout
             .one_segment
@@ -281,30 +280,7 @@ mod tests {
             crate::step(&model, &params, &mut data, &e).expect("step");
             assert!(data.divergence.is_none());
             for m in (0..nm).filter(|&m| data.layout.one_segment.member[m]) {
-                let (a, b) = (data.path_slots()[m], data.path_slots()[m + 1]);
-                let mut out = vec![PathPoint::default(); b - a];
-                let mut row = vec![0.0; nv];
-                let length = straight_path(
-                    &model,
-                    &data.poses,
-                    &data.force_map,
-                    &data.layout.straight_points[a..b],
-                    &mut out,
-                    &mut row,
-                );
-                assert_eq!(data.muscle_path(&model, m), out, "muscle {m}");
-                assert_eq!(
-                    data.muscle_length[m].to_bits(),
-                    length.to_bits(),
-                    "muscle {m}"
-                );
-                let mine = &data.length_jacobian[m * nv..(m + 1) * nv];
-                let bits = |r: &[f64]| r.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(mine), bits(&row), "muscle {m}");
-                let nonzero =
-                    (0..nv / 6).filter(|&k| row[6 * k..6 * k + 6].iter().any(|x| *x != 0.0));
-                let mask = nonzero.fold(0u64, |acc, k| acc | 1 << k);
-                assert_eq!(data.touched[m], mask, "muscle {m}");
+                assert_matches_straight_path(&model, &data, m);
             }
             #[cfg(target_arch = "x86_64")]
             if std::arch::is_x86_feature_detected!("avx") {

@@ -367,36 +367,8 @@ fn add_lanes<const N: usize>(s: &mut [f64; N], v: &[f64; N], skip: [bool; N]) {
 mod tests {
     use super::End;
     use crate::data::Data;
-    use crate::forward::straight_path;
+    use crate::forward::assert_matches_straight_path;
     use crate::path::PathPoint;
-
-    /// Muscle `m`'s length, Jacobian row and touched mask in `data` against the general pass
-    /// over its path points, bit for bit.
-    fn assert_general_pass(model: &crate::Model, data: &Data, m: usize) {
-        let nv = model.nv();
-        let (a, b) = (data.path_slots()[m], data.path_slots()[m + 1]);
-        let mut out = vec![PathPoint::default(); b - a];
-        let mut row = vec![0.0; nv];
-        let length = straight_path(
-            model,
-            &data.poses,
-            &data.force_map,
-            &data.layout.straight_points[a..b],
-            &mut out,
-            &mut row,
-        );
-        assert_eq!(
-            data.muscle_length[m].to_bits(),
-            length.to_bits(),
-            "muscle {m}"
-        );
-        let mine = &data.length_jacobian[m * nv..(m + 1) * nv];
-        let bits = |r: &[f64]| r.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(mine), bits(&row), "muscle {m}");
-        let nonzero = (0..nv / 6).filter(|&k| row[6 * k..6 * k + 6].iter().any(|x| *x != 0.0));
-        let mask = nonzero.fold(0u64, |acc, k| acc | 1 << k);
-        assert_eq!(data.touched[m], mask, "muscle {m}");
-    }
 
     /// Every muscle of the point-path groups has the length, Jacobian row and touched mask,
     /// bit for bit, of the general pass over path points, at bent postures; and the groups take
@@ -425,7 +397,7 @@ mod tests {
             crate::step(&model, &params, &mut data, &e).expect("step");
             assert!(data.divergence.is_none());
             for m in (0..nm).filter(|&m| member[m]) {
-                assert_general_pass(&model, &data, m);
+                assert_matches_straight_path(&model, &data, m);
             }
         }
     }
@@ -474,7 +446,7 @@ mod tests {
             .find(|x| x.muscles[0] == m);
         assert!(d.is_some_and(|x| x.len == g.len), "the same group");
         for &k in &g.muscles[..g.len] {
-            assert_general_pass(&model, &data, k);
+            assert_matches_straight_path(&model, &data, k);
         }
         // The moved point's segment is shorter than the cut-off, so its row has only the
         // other segments' terms; the other lanes' rows are whole.
