@@ -24,7 +24,7 @@ use crate::forward::gather_velocity;
 use crate::kinematics::{Pose, SpringState};
 use crate::layout::Layout;
 use crate::linalg::{lu_factor_padded, lu_solve_padded, padded_stride};
-use crate::math::skew;
+use crate::math::{mul_skew, skew_mul};
 use crate::model::{BodyId, Model, SpringId};
 use crate::muscle::activation_decay;
 use crate::passive::{
@@ -286,17 +286,17 @@ fn assemble_spring_damping_inline(
                 q[o + 3 + i] -= qa[i];
             }
         }
+        // Products with the ends' skew matrices as cross products (`skew_mul`, `mul_skew`: the
+        // same values).
         for &(o1, s1, r1) in ends {
-            let x1 = skew(&r1);
             for &(o2, s2, r2) in ends {
-                let x2 = skew(&r2);
                 let g = h * s1 * s2;
-                let ct_x2 = ct * x2;
+                let ct_x2 = mul_skew(&ct, &r2);
                 let blocks = [
                     (0, 0, ct),
                     (0, 3, -ct_x2),
-                    (3, 0, x1 * ct),
-                    (3, 3, cr - x1 * ct_x2),
+                    (3, 0, skew_mul(&r1, &ct)),
+                    (3, 3, cr - skew_mul(&r1, &ct_x2)),
                 ];
                 for (bi, bj, m) in blocks {
                     for i in 0..3 {

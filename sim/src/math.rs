@@ -8,6 +8,39 @@ pub fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
 }
 
+/// `skew(a) * m` without the products by `skew(a)`'s zeros: column j is `a x m_j`. nalgebra's
+/// product sums each entry's three products in order, one of them by a zero, so each entry here
+/// is the same two products in the same sum: the same values (a zero's sign aside) at 18
+/// multiplications instead of 27.
+#[inline]
+pub fn skew_mul(a: &Vector3<f64>, m: &Matrix3<f64>) -> Matrix3<f64> {
+    Matrix3::from_columns(&[
+        a.cross(&m.column(0)),
+        a.cross(&m.column(1)),
+        a.cross(&m.column(2)),
+    ])
+}
+
+/// `m * Matrix3::from_diagonal(d)` as `m`'s columns scaled: the same values (a zero's sign
+/// aside), each entry one product instead of three products and two sums.
+#[inline]
+pub fn mul_diagonal(m: &Matrix3<f64>, d: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::from_fn(|i, j| m[(i, j)] * d[j])
+}
+
+/// `m * skew(a)` in the same way as [`skew_mul`]: row i is `m_i x a` (`m_i` row i of `m`).
+#[inline]
+pub fn mul_skew(m: &Matrix3<f64>, a: &Vector3<f64>) -> Matrix3<f64> {
+    let row = |i: usize| {
+        let (x, y, z) = (m[(i, 0)], m[(i, 1)], m[(i, 2)]);
+        [y * a.z - z * a.y, z * a.x - x * a.z, x * a.y - y * a.x]
+    };
+    let (r0, r1, r2) = (row(0), row(1), row(2));
+    Matrix3::new(
+        r0[0], r0[1], r0[2], r1[0], r1[1], r1[2], r2[0], r2[1], r2[2],
+    )
+}
+
 /// Quaternion from (w, x, y, z), normalized. Returns `None` for a zero or non-finite quaternion.
 pub fn quat_from_wxyz(q: [f64; 4]) -> Option<UnitQuaternion<f64>> {
     if q.iter().any(|v| !v.is_finite()) {
@@ -56,6 +89,31 @@ mod tests {
         let a = Vector3::new(0.3, -1.2, 2.0);
         let b = Vector3::new(-0.7, 0.1, 0.4);
         assert!((skew(&a) * b - a.cross(&b)).norm() < 1e-15);
+    }
+
+    /// The products with a skew or diagonal matrix give the values of nalgebra's products, bit
+    /// for bit (signed zeros compare equal), also when `m` is itself a skew matrix.
+    #[test]
+    fn skew_products_are_the_general_products() {
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut draw = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for trial in 0..2000 {
+            let a = Vector3::new(draw(), draw() * 1e-3, draw() * 50.0);
+            let m = if trial % 4 == 0 {
+                skew(&Vector3::new(draw(), draw(), draw()))
+            } else {
+                Matrix3::from_fn(|_, _| draw() * 10f64.powi(trial % 7 - 3))
+            };
+            assert_eq!(skew_mul(&a, &m), skew(&a) * m, "skew(a) m, trial {trial}");
+            assert_eq!(mul_skew(&m, &a), m * skew(&a), "m skew(a), trial {trial}");
+            let d = Matrix3::from_diagonal(&a);
+            assert_eq!(mul_diagonal(&m, &a), m * d, "m diag(a), trial {trial}");
+        }
     }
 
     #[test]

@@ -5,7 +5,7 @@ use nalgebra::{Matrix3, Matrix6, Vector3};
 
 use crate::coords::{add_point_force, add_torque};
 use crate::kinematics::{spring_frames, Pose, SpringState};
-use crate::math::skew;
+use crate::math::{mul_diagonal, mul_skew, skew, skew_mul};
 use crate::model::{file::CubicMoment, BodyId, BodyKind, LoadFrame, Model, SpringId};
 
 /// Moment (N m) of an asymmetric cubic curve at angle `theta` (rad); the curve takes degrees.
@@ -37,7 +37,7 @@ pub fn so3_left_jacobian_inv(phi: &Vector3<f64>) -> Matrix3<f64> {
         1.0 / t2 - (1.0 + t.cos()) / (2.0 * t * t.sin())
     };
     let s = skew(phi);
-    Matrix3::identity() - s * 0.5 + s * s * c
+    Matrix3::identity() - s * 0.5 + skew_mul(phi, &s) * c
 }
 
 /// Elastic wrench of spring `s` on its child, in world coordinates, applied at the child's
@@ -148,11 +148,14 @@ pub(crate) fn spring_stiffness_rows_at(
         cubic_moment_slope(&mc[1], phi.y),
         cubic_moment_slope(&mc[2], phi.z),
     );
-    let st = rp * Matrix3::from_diagonal(kd) * rp.transpose();
-    let tt = rp * Matrix3::from_diagonal(&slope) * so3_left_jacobian_inv(&phi) * rp.transpose();
+    let st = mul_diagonal(&rp, kd) * rp.transpose();
+    let tt = mul_diagonal(&rp, &slope) * so3_left_jacobian_inv(&phi) * rp.transpose();
     let com = |b: BodyId| poses[b.0].point(&model.bodies.com[b.0]);
-    let (xrc, xrp) = (skew(&(oc - com(c))), skew(&(oc - com(p))));
-    let (xf, xm) = (skew(&f), skew(&m));
+    // The attachment's arms from the two centres of mass; `x` a skew (cross-product) matrix,
+    // its products with others formed as cross products (`skew_mul`, `mul_skew`: the same
+    // values as the products with the skew matrices).
+    let (arm_c, arm_p) = (oc - com(c), oc - com(p));
+    let (xrc, xf, xm) = (skew(&arm_c), skew(&f), skew(&m));
     let block = |lv: Matrix3<f64>, lw: Matrix3<f64>, av: Matrix3<f64>, aw: Matrix3<f64>| {
         let mut b = [[0.0; 6]; 6];
         for i in 0..3 {
@@ -168,16 +171,31 @@ pub(crate) fn spring_stiffness_rows_at(
     // Child motion (v, w) moves the child attachment by v + w x r_c and turns the relative
     // rotation by R_p^T w; parent motion moves the parent's material point there by
     // v + w x r_p and also turns R_p (so the world force and moment turn with it).
-    let s_rc = st * xrc;
-    let s_rp = st * xrp;
+    let s_rc = mul_skew(&st, &arm_c);
+    let s_rp = mul_skew(&st, &arm_p);
+    let (xf_xrc, xrc_st, xrp_st) = (
+        skew_mul(&f, &xrc),
+        skew_mul(&arm_c, &st),
+        skew_mul(&arm_p, &st),
+    );
     let child_col = [
-        block(-st, s_rc, -xrc * st, xf * xrc + xrc * s_rc - tt),
-        block(st, -s_rc, xf + xrp * st, -xf * xrc - xrp * s_rc + tt),
+        block(-st, s_rc, -xrc_st, xf_xrc + skew_mul(&arm_c, &s_rc) - tt),
+        block(
+            st,
+            -s_rc,
+            xf + xrp_st,
+            -xf_xrc - skew_mul(&arm_p, &s_rc) + tt,
+        ),
     ];
     let lw = -xf - s_rp;
     let parent_col = [
-        block(st, lw, xrc * st, xrc * lw - xm + tt),
-        block(-st, -lw, -xf - xrp * st, xrp * xf + xrp * s_rp + xm - tt),
+        block(st, lw, xrc_st, skew_mul(&arm_c, &lw) - xm + tt),
+        block(
+            -st,
+            -lw,
+            -xf - xrp_st,
+            skew_mul(&arm_p, &xf) + skew_mul(&arm_p, &s_rp) + xm - tt,
+        ),
     ];
     [[child_col[0], parent_col[0]], [child_col[1], parent_col[1]]]
 }
@@ -295,8 +313,8 @@ pub fn spring_damping_world_at(
 ) -> (Matrix3<f64>, Matrix3<f64>) {
     let sp = &model.springs;
     let r = st.parent_matrix;
-    let ct = r * Matrix3::from_diagonal(&sp.damping[s.0]) * r.transpose();
-    let cr = r * Matrix3::from_diagonal(&sp.rot_damping[s.0]) * r.transpose();
+    let ct = mul_diagonal(&r, &sp.damping[s.0]) * r.transpose();
+    let cr = mul_diagonal(&r, &sp.rot_damping[s.0]) * r.transpose();
     (ct, cr)
 }
 
