@@ -205,18 +205,20 @@ pub(crate) fn spring_stiffness_rows_at(
 pub fn load_stiffness(model: &Model, poses: &[Pose], l: usize) -> Matrix6<f64> {
     let load = &model.loads[l];
     let pose = &poses[load.body.0];
-    let rho = skew(&(pose.point(&load.point) - pose.point(&model.bodies.com[load.body.0])));
+    let arm = pose.point(&load.point) - pose.point(&model.bodies.com[load.body.0]);
+    let rho = skew(&arm);
     let mut k = Matrix6::zeros();
     match load.frame {
         LoadFrame::World => {
-            let xf = skew(&load.force);
-            k.fixed_view_mut::<3, 3>(3, 3).copy_from(&(xf * rho));
+            k.fixed_view_mut::<3, 3>(3, 3)
+                .copy_from(&skew_mul(&load.force, &rho));
         }
         LoadFrame::Body => {
-            let xf = skew(&(pose.matrix * load.force));
+            let f = pose.matrix * load.force;
+            let xf = skew(&f);
             k.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-xf));
             k.fixed_view_mut::<3, 3>(3, 3)
-                .copy_from(&(xf * rho - rho * xf));
+                .copy_from(&(skew_mul(&f, &rho) - skew_mul(&arm, &xf)));
         }
     }
     k
