@@ -66,7 +66,7 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
         qdot = std::mem::take(&mut data.velocity);
         gather_velocity(model, data, &mut qdot);
     }
-    // Each per-muscle array walked in step (no index checks in the loop).
+    // The arrays the three passes read and write (borrowed apart).
     let Data {
         poses,
         force_map,
@@ -85,6 +85,7 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
         straight_points,
         one_segment,
         point_paths,
+        general_paths,
         ..
     } = &**layout;
     let (poses, force_map) = (&poses[..], &*force_map);
@@ -107,27 +108,15 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
         nv,
         SPEEDS.then_some((&qdot[..], &mut muscle_velocity[..])),
     );
-    let muscles = path_slot
-        .windows(2)
-        .zip(reach.iter())
-        .zip(points_only.iter())
-        .zip(one_segment.member.iter().zip(&point_paths.member))
-        .zip(touched.iter_mut())
-        .zip(muscle_length.iter_mut())
-        .zip(length_jacobian.chunks_exact_mut(nv))
-        .zip(muscle_velocity.iter_mut());
-    for (m, (((((((slots, &reach), &straight), (&one, &points)), touched), length), row), speed)) in
-        muscles.enumerate()
-    {
-        if one || points {
-            continue;
-        }
-        let (start, end) = (slots[0], slots[1]);
+    for &m in general_paths {
+        let (start, end) = (path_slot[m], path_slot[m + 1]);
+        let reach = reach[m];
+        let row = &mut length_jacobian[m * nv..(m + 1) * nv];
         // Outside its reach the row is zero for good (never written).
         for_blocks(reach, |b| row[b..b + 6].fill(0.0));
         let out = &mut path_scratch[..end - start];
-        if straight {
-            *length = straight_path(
+        if points_only[m] {
+            muscle_length[m] = straight_path(
                 model,
                 poses,
                 force_map,
@@ -135,14 +124,14 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
                 out,
                 row,
             );
-            *touched = touched_blocks(reach, row);
+            touched[m] = touched_blocks(reach, row);
             if SPEEDS {
-                *speed = row_speed(row, *touched, &qdot);
+                muscle_velocity[m] = row_speed(row, touched[m], &qdot);
             }
             continue;
         }
         let (n_points, path_length) = compute_path(model, poses, m, out);
-        *length = path_length;
+        muscle_length[m] = path_length;
         for pair in out[..n_points].windows(2) {
             let (a, b) = (&pair[0], &pair[1]);
             // A segment between two points of one rigid body pulls that body against itself:
@@ -159,9 +148,9 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
             force_map.add(model, b.body, &b.position, &u, row);
             force_map.add(model, a.body, &a.position, &(-u), row);
         }
-        *touched = touched_blocks(reach, row);
+        touched[m] = touched_blocks(reach, row);
         if SPEEDS {
-            *speed = row_speed(row, *touched, &qdot);
+            muscle_velocity[m] = row_speed(row, touched[m], &qdot);
         }
     }
     if SPEEDS {

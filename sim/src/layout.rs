@@ -39,6 +39,9 @@ pub(crate) struct Layout {
     /// The other muscles whose paths are points only on dynamic or fixed bodies, in groups of
     /// up to four with the same bodies point by point.
     pub point_paths: PointPathGroups,
+    /// The muscles neither grouped pass takes (their paths wrap, or their points fit no
+    /// group), ascending: the path stage's general pass over path points.
+    pub general_paths: Vec<usize>,
     /// The muscles of each pair of reachable blocks, for the muscles' `J^T W J`.
     pub muscle_pairs: MusclePairs,
     /// Per muscle, the entries of its Jacobian row whose lines are requested ahead of the
@@ -91,6 +94,9 @@ impl Layout {
             &straight_points,
             &one_segment.member,
         );
+        let general_paths = (0..nm)
+            .filter(|&m| !one_segment.member[m] && !point_paths.member[m])
+            .collect();
         let muscle_pairs = MusclePairs::new(model, &reach);
         let row_lines = reach.iter().map(|&r| crate::warm::reach_lines(r)).collect();
         Self {
@@ -100,6 +106,7 @@ impl Layout {
             straight_points,
             one_segment,
             point_paths,
+            general_paths,
             muscle_pairs,
             row_lines,
             muscle_scales: MuscleScales::new(&crate::forward::muscle_arrays(model)),
