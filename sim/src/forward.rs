@@ -308,9 +308,9 @@ fn muscle_forces_inline(model: &Model, data: &mut Data) {
     }
 }
 
-/// Test helper: muscle `m`'s path points, length, Jacobian row and touched mask in `data` equal,
-/// bit for bit, what the general pass over its path points ([`straight_path`]) gives (for the
-/// grouped passes' tests).
+/// Test helper: muscle `m`'s path points, length, Jacobian row, touched mask and lengthening
+/// speed in `data` equal, bit for bit, what the general pass over its path points
+/// ([`straight_path`], [`row_speed`]) gives (for the grouped passes' tests).
 #[cfg(test)]
 pub(crate) fn assert_matches_straight_path(model: &Model, data: &Data, m: usize) {
     let nv = model.nv();
@@ -337,6 +337,16 @@ pub(crate) fn assert_matches_straight_path(model: &Model, data: &Data, m: usize)
     let nonzero = (0..nv / 6).filter(|&k| row[6 * k..6 * k + 6].iter().any(|x| *x != 0.0));
     let mask = nonzero.fold(0u64, |acc, k| acc | 1 << k);
     assert_eq!(data.touched[m], mask, "muscle {m}");
+    // The lengthening speed: the row times the state's velocities over the touched blocks, in
+    // order, as the general pass sums it.
+    let mut u = vec![0.0; nv];
+    gather_velocity(model, data, &mut u);
+    let speed = row_speed(&row, mask, &u);
+    assert_eq!(
+        data.muscle_velocity[m].to_bits(),
+        speed.to_bits(),
+        "muscle {m}: speed"
+    );
 }
 
 #[cfg(test)]

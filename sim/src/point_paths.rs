@@ -76,6 +76,10 @@ struct Group<const N: usize> {
     points: Vec<GroupPoint<N>>,
     /// First generalized velocity of each block the paths reach, in order of first appearance.
     offsets: Vec<usize>,
+    /// The indices of `offsets` in ascending order of offset (the order of a row's blocks).
+    ascending: Vec<usize>,
+    /// The blocks of `offsets`, as a mask (bit k for the block at offset 6 k).
+    blocks: u64,
 }
 
 /// The grouped point-only muscles of a model (built once per model).
@@ -155,6 +159,7 @@ impl PointPathGroups {
         let mut acc = [[[0.0; LANES]; 6]; MAX_BLOCKS];
         for g in &self.groups {
             let length = lane_sums(g, poses, force_map, &mut acc);
+            let mut every_block = true;
             for l in 0..g.len {
                 let m = g.muscles[l];
                 muscle_length[m] = length[l];
@@ -166,8 +171,21 @@ impl PointPathGroups {
                     }
                 }
                 touched[m] = touched_blocks(reach[m], row);
-                if let Some((u, speed)) = speeds.as_mut() {
-                    speed[m] = row_speed(row, touched[m], u);
+                every_block &= touched[m] == g.blocks;
+            }
+            if let Some((u, speed)) = speeds.as_mut() {
+                if every_block {
+                    // Every lane's row touches every block: the lanes' sums are its terms.
+                    let s = lane_speeds(g, &acc, u);
+                    for l in 0..g.len {
+                        speed[g.muscles[l]] = s[l];
+                    }
+                } else {
+                    // A lane leaves a block untouched (a zero-length segment, a spring's zero
+                    // factor): each muscle over its own touched blocks.
+                    for &m in &g.muscles[..g.len] {
+                        speed[m] = row_speed(&jacobian[m * nv..(m + 1) * nv], touched[m], u);
+                    }
                 }
             }
             for sums in &mut acc[..g.offsets.len()] {
@@ -175,6 +193,22 @@ impl PointPathGroups {
             }
         }
     }
+}
+
+/// Each lane's lengthening speed `row . u` from the block sums `acc` (its row's entries), as
+/// [`crate::forward::row_speed`] sums it over a row that touches every block of the group:
+/// block by block in ascending order, entry by entry, one lane per muscle at once.
+#[inline(always)]
+fn lane_speeds(g: &Group<LANES>, acc: &[[[f64; LANES]; 6]; MAX_BLOCKS], u: &[f64]) -> [f64; LANES] {
+    let mut s = [0.0; LANES];
+    for &b in &g.ascending {
+        let o = g.offsets[b];
+        let u6: &[f64; 6] = u[o..o + 6].try_into().expect("six");
+        for k in 0..6 {
+            s = lanes(|l| s[l] + acc[b][k][l] * u6[k]);
+        }
+    }
+    s
 }
 
 impl<const N: usize> Group<N> {
@@ -199,11 +233,15 @@ impl<const N: usize> Group<N> {
                 }),
             })
             .collect();
+        let mut ascending: Vec<usize> = (0..offsets.len()).collect();
+        ascending.sort_by_key(|&b| offsets[b]);
         Group {
             muscles: std::array::from_fn(lane),
             len: chunk.len(),
             points: group_points,
             offsets: offsets.to_vec(),
+            ascending,
+            blocks: offsets.iter().fold(0, |mask, &o| mask | 1 << (o / 6)),
         }
     }
 }
