@@ -349,6 +349,22 @@ pub(crate) fn assert_matches_straight_path(model: &Model, data: &Data, m: usize)
     );
 }
 
+/// Test helper: thirty steps of `data` at excitations that bend the spine into varied postures,
+/// `check` called after each (for the grouped passes' tests against the general pass).
+#[cfg(test)]
+pub(crate) fn at_bent_postures(model: &Model, data: &mut Data, mut check: impl FnMut(&Data)) {
+    let params = crate::SimParams::with_timestep(model.timestep);
+    let nm = model.num_muscles();
+    for s in 0..30 {
+        let e: Vec<f64> = (0..nm)
+            .map(|m| ((m * 31 + s * 7) % 19) as f64 / 18.0)
+            .collect();
+        crate::step(model, &params, data, &e).expect("step");
+        assert!(data.divergence.is_none());
+        check(data);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

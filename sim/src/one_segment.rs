@@ -254,15 +254,14 @@ unsafe fn segment_avx(g: &Group, fixed: &Pose, moving: &Pose, com: &Vector3<f64>
 mod tests {
     use super::*;
     use crate::data::Data;
-    use crate::forward::assert_matches_straight_path;
+    use crate::forward::{assert_matches_straight_path, at_bent_postures};
 
-    /// Every grouped muscle's path points, length, Jacobian row and touched mask equal, bit for
-    /// bit, what the general pass over path points gives, at bent postures (and the portable
+    /// Every grouped muscle's path points, length, Jacobian row, touched mask and speed equal,
+    /// bit for bit, what the general pass over path points gives, at bent postures (and the portable
     /// lane arithmetic equals the AVX build's).
     #[test]
     fn groups_match_the_general_pass() {
         let model = crate::model::builtin::load("lumbar-spine").expect("model");
-        let params = crate::SimParams::with_timestep(model.timestep);
         let mut data = Data::new(&model);
         let nm = model.num_muscles();
         let grouped = data
@@ -273,14 +272,9 @@ mod tests {
             .filter(|&&g| g)
             .count();
         assert!(grouped >= 100, "only {grouped} one-segment muscles");
-        for s in 0..30 {
-            let e: Vec<f64> = (0..nm)
-                .map(|m| ((m * 31 + s * 7) % 19) as f64 / 18.0)
-                .collect();
-            crate::step(&model, &params, &mut data, &e).expect("step");
-            assert!(data.divergence.is_none());
+        at_bent_postures(&model, &mut data, |data| {
             for m in (0..nm).filter(|&m| data.layout.one_segment.member[m]) {
-                assert_matches_straight_path(&model, &data, m);
+                assert_matches_straight_path(&model, data, m);
             }
             #[cfg(target_arch = "x86_64")]
             if std::arch::is_x86_feature_detected!("avx") {
@@ -295,6 +289,6 @@ mod tests {
                     assert_eq!(p.n.map(f64::to_bits), v.n.map(f64::to_bits));
                 }
             }
-        }
+        });
     }
 }

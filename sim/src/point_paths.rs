@@ -405,16 +405,15 @@ fn add_lanes<const N: usize>(s: &mut [f64; N], v: &[f64; N], skip: [bool; N]) {
 mod tests {
     use super::End;
     use crate::data::Data;
-    use crate::forward::assert_matches_straight_path;
+    use crate::forward::{assert_matches_straight_path, at_bent_postures};
     use crate::path::PathPoint;
 
-    /// Every muscle of the point-path groups has the length, Jacobian row and touched mask,
-    /// bit for bit, of the general pass over path points, at bent postures; and the groups take
+    /// Every muscle of the point-path groups has the length, Jacobian row, touched mask and
+    /// speed, bit for bit, of the general pass over path points, at bent postures; and the groups take
     /// the lumbar spine's multi-point muscles and those on the rib cage (a kinematic body).
     #[test]
     fn groups_match_the_general_pass() {
         let model = crate::model::builtin::load("lumbar-spine").expect("model");
-        let params = crate::SimParams::with_timestep(model.timestep);
         let mut data = Data::new(&model);
         let nm = model.num_muscles();
         let member = data.layout.point_paths.member.clone();
@@ -428,16 +427,11 @@ mod tests {
         for m in (0..nm).filter(|&m| member[m]) {
             assert!(!data.layout.one_segment.member[m], "muscle {m} in both");
         }
-        for s in 0..30 {
-            let e: Vec<f64> = (0..nm)
-                .map(|m| ((m * 31 + s * 7) % 19) as f64 / 18.0)
-                .collect();
-            crate::step(&model, &params, &mut data, &e).expect("step");
-            assert!(data.divergence.is_none());
+        at_bent_postures(&model, &mut data, |data| {
             for m in (0..nm).filter(|&m| member[m]) {
-                assert_matches_straight_path(&model, &data, m);
+                assert_matches_straight_path(&model, data, m);
             }
-        }
+        });
     }
 
     /// A grouped path whose segment between two bodies has no length (its second point moved
