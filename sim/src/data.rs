@@ -88,6 +88,9 @@ pub struct Data {
     pub(crate) fd_poses: Vec<Pose>,
     /// Scratch: the point-force map of the current poses (refreshed by `path_update`).
     pub(crate) force_map: crate::coords::ForceMap,
+    /// Scratch: each wrap surface's world frame at the current poses (refreshed by
+    /// `path_update` for the wrapping paths), `[n_wraps]`.
+    pub(crate) wrap_frames: Vec<crate::path::SurfaceFrame>,
 }
 
 impl Data {
@@ -120,6 +123,7 @@ impl Data {
             steps: 0,
             fd_poses: poses.clone(),
             force_map: crate::coords::ForceMap::new(model),
+            wrap_frames: vec![crate::path::SurfaceFrame::default(); model.wraps.len()],
             poses,
             com_velocity: vec![Vector3::zeros(); nd],
             angular_velocity: vec![Vector3::zeros(); nd],

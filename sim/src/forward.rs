@@ -7,9 +7,9 @@ use crate::avx::avx_dispatch;
 use crate::coords::Target;
 use crate::data::Data;
 use crate::model::file::TendonModel;
-use crate::model::BodyId;
+use crate::model::{BodyId, PathElement};
 use crate::muscle::{compliant_tendon_parts, tendon_parts_batch, MuscleArrays, MuscleParams};
-use crate::path::{compute_path, Link};
+use crate::path::{Link, SurfaceFrame};
 use crate::Model;
 
 /// Parameters of muscle `m` for the force functions.
@@ -70,6 +70,7 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
     let Data {
         poses,
         force_map,
+        wrap_frames,
         path_scratch,
         layout,
         muscle_length,
@@ -108,6 +109,11 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
         nv,
         SPEEDS.then_some((&qdot[..], &mut muscle_velocity[..])),
     );
+    if !general_paths.is_empty() {
+        for (frame, ws) in wrap_frames.iter_mut().zip(&model.wraps) {
+            *frame = SurfaceFrame::of(ws, poses);
+        }
+    }
     for &m in general_paths {
         let (start, end) = (path_slot[m], path_slot[m + 1]);
         let reach = reach[m];
@@ -130,24 +136,7 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
             }
             continue;
         }
-        let (n_points, path_length) = compute_path(model, poses, m, out);
-        muscle_length[m] = path_length;
-        for pair in out[..n_points].windows(2) {
-            let (a, b) = (&pair[0], &pair[1]);
-            // A segment between two points of one rigid body pulls that body against itself:
-            // its force and moment cancel exactly, so it adds nothing to the Jacobian.
-            if a.link != Link::Straight || a.body == b.body {
-                continue;
-            }
-            let d = b.position - a.position;
-            let n = d.norm();
-            if n < 1e-12 {
-                continue;
-            }
-            let u: Vector3<f64> = d * (1.0 / n);
-            force_map.add(model, b.body, &b.position, &u, row);
-            force_map.add(model, a.body, &a.position, &(-u), row);
-        }
+        muscle_length[m] = wrapping_path(model, poses, force_map, wrap_frames, m, row);
         touched[m] = touched_blocks(reach, row);
         if SPEEDS {
             muscle_velocity[m] = row_speed(row, touched[m], &qdot);
@@ -237,6 +226,71 @@ pub(crate) fn straight_path(
         let u: Vector3<f64> = d * (1.0 / n);
         add(&pts[1], &b.position, &u, row);
         add(&pts[0], &a.position, &(-u), row);
+    }
+    length
+}
+
+/// For a muscle whose path wraps: its length, and its length Jacobian added to `row` (zero on
+/// entry), with the surfaces' frames `frames` at `poses`. One pass over the path, with the same
+/// arithmetic as [`compute_path`] followed by a loop over its straight segments in order (each
+/// segment between two bodies adding its far end's force, then its near end's), so the same
+/// bits; each segment's length is taken once for both, and a wrap's next point once for the
+/// wrap and the segment after it.
+#[inline(always)]
+fn wrapping_path(
+    model: &Model,
+    poses: &[crate::kinematics::Pose],
+    force_map: &crate::coords::ForceMap,
+    frames: &[SurfaceFrame],
+    m: usize,
+    row: &mut [f64],
+) -> f64 {
+    // A straight segment from (a, on body ab) to (b, on bb): its length, and its forces.
+    let mut segment = |a: &Vector3<f64>, ab: BodyId, b: &Vector3<f64>, bb: BodyId| {
+        let d = b - a;
+        let n = d.norm();
+        // A segment between two points of one rigid body pulls that body against itself: its
+        // force and moment cancel exactly, so it adds nothing to the Jacobian.
+        if ab == bb || n < 1e-12 {
+            return n;
+        }
+        let u: Vector3<f64> = d * (1.0 / n);
+        force_map.add(model, bb, b, &u, row);
+        force_map.add(model, ab, a, &(-u), row);
+        n
+    };
+    let elems = model.muscles.path_of(m);
+    let mut length = 0.0;
+    // The last point so far (the first point of the next straight segment), and the world
+    // position of the point after a wrap, taken for the wrap.
+    let mut last: Option<(Vector3<f64>, BodyId)> = None;
+    let mut ahead: Option<Vector3<f64>> = None;
+    let mut k = 0usize;
+    while k < elems.len() {
+        match elems[k] {
+            PathElement::Point { body, local } => {
+                let position = ahead.take().unwrap_or_else(|| poses[body.0].point(&local));
+                if let Some((a, ab)) = last {
+                    length += segment(&a, ab, &position, body);
+                }
+                last = Some((position, body));
+            }
+            PathElement::Wrap { surface, side } => {
+                // Validation guarantees a point before and after.
+                let (PathElement::Point { body, local }, Some((prev, pb))) = (elems[k + 1], last)
+                else {
+                    unreachable!("validated: a point before and after every wrap");
+                };
+                let next = poses[body.0].point(&local);
+                ahead = Some(next);
+                let ws = &model.wraps[surface.0];
+                if let Some(w) = frames[surface.0].wrap(ws, side.as_ref(), &prev, &next) {
+                    length += segment(&prev, pb, &w.t1, ws.body) + w.arc_length;
+                    last = Some((w.t2, ws.body));
+                }
+            }
+        }
+        k += 1;
     }
     length
 }
@@ -438,6 +492,58 @@ mod tests {
             );
         }
         assert!(points_only > 150, "{points_only} muscles of points only");
+    }
+
+    /// The wrapping paths' single pass ([`wrapping_path`]) gives each wrapping muscle the length
+    /// of [`compute_path`] bit for bit, and a length Jacobian row whose product with a velocity
+    /// is the rate of change of that length: central differences of `compute_path`'s length
+    /// along the motion, the kinematic bodies following, to 1e-7 of the rate's scale.
+    #[test]
+    fn wrapping_rows_are_the_derivative_of_their_lengths() {
+        let model = crate::model::builtin::load("lumbar-spine").expect("model");
+        let nv = model.nv();
+        let mut data = Data::new(&model);
+        let mut checked = 0;
+        at_bent_postures(&model, &mut data, |data| {
+            if data.steps % 10 != 0 {
+                return;
+            }
+            // A velocity of every dynamic body (m/s and rad/s), the poses moved by +-eps of it.
+            let u: Vec<f64> = (0..nv).map(|i| ((i * 7 % 11) as f64 - 5.0) / 5.0).collect();
+            let eps = 1e-6;
+            let moved = |sign: f64| {
+                let mut d = data.clone();
+                let params = crate::SimParams::with_timestep(sign * eps);
+                crate::integrator::integrate(&model, &params, &mut d, &u);
+                d.update_kinematic_bodies(&model);
+                d.poses
+            };
+            let (plus, minus) = (moved(1.0), moved(-1.0));
+            for &m in &data.layout.general_paths {
+                if data.layout.points_only[m] {
+                    continue;
+                }
+                let mut out = vec![crate::path::PathPoint::default(); 64];
+                let length = |poses: &[crate::kinematics::Pose], out: &mut [_]| {
+                    crate::path::compute_path(&model, poses, m, out).1
+                };
+                assert_eq!(
+                    length(&data.poses, &mut out).to_bits(),
+                    data.muscle_length[m].to_bits(),
+                    "muscle {m}"
+                );
+                let row = &data.length_jacobian[m * nv..(m + 1) * nv];
+                let rate: f64 = row.iter().zip(&u).map(|(j, v)| j * v).sum();
+                let fd = (length(&plus, &mut out) - length(&minus, &mut out)) / (2.0 * eps);
+                let scale: f64 = row.iter().zip(&u).map(|(j, v)| (j * v).abs()).sum();
+                assert!(
+                    (rate - fd).abs() <= 1e-7 * scale.max(1e-3),
+                    "muscle {m}: J u = {rate}, finite differences {fd}"
+                );
+                checked += 1;
+            }
+        });
+        assert!(checked >= 3 * 28, "{checked} wrapping rows checked");
     }
 
     /// The speeds taken beside the paths (`paths_and_speeds`, AVX and portable builds) are the

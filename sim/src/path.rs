@@ -1,12 +1,12 @@
 //! Muscle path geometry: world path points (via points and wrap tangent points), path length, and
 //! the generalized direction of the path (its length Jacobian) on the dynamic bodies.
 
-use nalgebra::Vector3;
+use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::avx::avx_dispatch;
 use crate::kinematics::Pose;
-use crate::model::{BodyId, Model, PathElement, WrapKind};
-use crate::wrap::{wrap_cylinder, wrap_sphere};
+use crate::model::{BodyId, Model, PathElement, WrapKind, WrapSurface};
+use crate::wrap::{wrap_cylinder, wrap_sphere, Wrapped};
 
 /// How a path point connects to the next one.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -141,29 +141,17 @@ fn compute_path_inline(
                 };
                 let prev = out[n - 1].position;
                 let ws = &model.wraps[surface.0];
-                let bp = &poses[ws.body.0];
-                let centre = bp.point(&ws.position);
-                let rot = bp.rotation * ws.rotation;
-                let (pl, ql) = (
-                    rot.inverse() * (prev - centre),
-                    rot.inverse() * (next - centre),
-                );
-                let wrapped = match ws.kind {
-                    WrapKind::Cylinder => wrap_cylinder(&pl, &ql, side.as_ref(), ws.radius),
-                    WrapKind::Sphere => wrap_sphere(&pl, &ql, side.as_ref(), ws.radius),
-                };
-                if let Some(w) = wrapped {
-                    let t1 = centre + rot * w.t1;
-                    let t2 = centre + rot * w.t2;
-                    length += (t1 - prev).norm() + w.arc_length;
+                let frame = SurfaceFrame::of(ws, poses);
+                if let Some(w) = frame.wrap(ws, side.as_ref(), &prev, &next) {
+                    length += (w.t1 - prev).norm() + w.arc_length;
                     out[n - 1].link = Link::Straight;
                     out[n] = PathPoint {
-                        position: t1,
+                        position: w.t1,
                         body: ws.body,
                         link: Link::Arc(w.arc_length),
                     };
                     out[n + 1] = PathPoint {
-                        position: t2,
+                        position: w.t2,
                         body: ws.body,
                         link: Link::End,
                     };
@@ -174,6 +162,64 @@ fn compute_path_inline(
         }
     }
     (n, length)
+}
+
+/// A wrap surface's world frame at some poses: its centre and its rotation (the surface's
+/// own frame, cylinder axis = local z, in world coordinates).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SurfaceFrame {
+    /// Centre, m.
+    centre: Vector3<f64>,
+    /// Rotation from the surface's frame to the world.
+    rotation: UnitQuaternion<f64>,
+}
+
+impl Default for SurfaceFrame {
+    fn default() -> Self {
+        Self {
+            centre: Vector3::zeros(),
+            rotation: UnitQuaternion::identity(),
+        }
+    }
+}
+
+impl SurfaceFrame {
+    /// Surface `ws`'s frame at `poses`.
+    #[inline(always)]
+    pub(crate) fn of(ws: &WrapSurface, poses: &[Pose]) -> Self {
+        let bp = &poses[ws.body.0];
+        Self {
+            centre: bp.point(&ws.position),
+            rotation: bp.rotation * ws.rotation,
+        }
+    }
+
+    /// The path from `prev` to `next` (world points) over surface `ws` in this frame: its tangent
+    /// points in world coordinates and the length on the surface, or `None` where the straight
+    /// line clears the surface.
+    #[inline(always)]
+    pub(crate) fn wrap(
+        &self,
+        ws: &WrapSurface,
+        side: Option<&Vector3<f64>>,
+        prev: &Vector3<f64>,
+        next: &Vector3<f64>,
+    ) -> Option<Wrapped> {
+        let (centre, rot) = (self.centre, self.rotation);
+        let (pl, ql) = (
+            rot.inverse() * (prev - centre),
+            rot.inverse() * (next - centre),
+        );
+        let w = match ws.kind {
+            WrapKind::Cylinder => wrap_cylinder(&pl, &ql, side, ws.radius),
+            WrapKind::Sphere => wrap_sphere(&pl, &ql, side, ws.radius),
+        }?;
+        Some(Wrapped {
+            t1: centre + rot * w.t1,
+            t2: centre + rot * w.t2,
+            arc_length: w.arc_length,
+        })
+    }
 }
 
 /// Path length of muscle `m` at the given poses.
