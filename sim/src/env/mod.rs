@@ -588,8 +588,16 @@ impl Env {
         out: &mut [f64],
     ) -> Result<usize, EnvError> {
         let clipped = check_values(action, self.action_space.len())?;
-        for (m, e) in out.iter_mut().enumerate() {
-            *e = action[self.action_of[m]].clamp(0.0, 1.0);
+        if self.config.action == ActionMode::Muscles {
+            // One action per fascicle, in order (`action_of` is 0, 1, ...): a pass that
+            // vectorizes, the same values.
+            for (e, a) in out.iter_mut().zip(action) {
+                *e = a.clamp(0.0, 1.0);
+            }
+        } else {
+            for (m, e) in out.iter_mut().enumerate() {
+                *e = action[self.action_of[m]].clamp(0.0, 1.0);
+            }
         }
         Ok(clipped)
     }

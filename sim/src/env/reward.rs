@@ -42,13 +42,19 @@ impl RewardTerms {
         a_prev: &[f64],
         bonus: f64,
     ) -> Self {
-        let phi_d = a
-            .iter()
-            .zip(a_prev)
-            .map(|(x, y)| (x - y) * (x - y))
-            .sum::<f64>()
-            / 2.0;
-        let phi_r = a.iter().map(|x| x * x).sum::<f64>() / 2.0;
+        // Both sums in one pass, each in index order (so the same values as two passes), their
+        // two chains of adds overlapping.
+        let (mut change, mut effort) = (0.0, 0.0);
+        for (x, y) in a.iter().zip(a_prev) {
+            change += (x - y) * (x - y);
+            effort += x * x;
+        }
+        // `a_prev` is never longer than `a` where this is used; any entries of `a` past it
+        // count in the effort alone.
+        for x in a.iter().skip(a_prev.len()) {
+            effort += x * x;
+        }
+        let (phi_d, phi_r) = (change / 2.0, effort / 2.0);
         RewardTerms {
             phi_u: match penalty {
                 TrackingPenalty::Squared => distance * distance / (2.0 * delta_t),
@@ -104,5 +110,32 @@ mod tests {
         assert!(((at(h).phi_u - at(0.0).phi_u) / h - 1.0).abs() < 1e-5);
         let slope_at_9 = (at(9.0 + h).phi_u - at(9.0 - h).phi_u) / (2.0 * h);
         assert!((slope_at_9 - 0.1).abs() < 1e-6, "{slope_at_9}");
+    }
+
+    /// The change and effort terms are the sums of the two separate passes, bit for bit (each
+    /// is summed in index order), for excitations of 210 fascicles.
+    #[test]
+    fn one_pass_gives_the_sums_of_two() {
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut draw = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..50 {
+            let a: Vec<f64> = (0..210).map(|_| draw()).collect();
+            let prev: Vec<f64> = (0..210).map(|_| draw()).collect();
+            let t = RewardTerms::new(0.1, 0.5, &a, &prev, 0.0);
+            let change = a
+                .iter()
+                .zip(&prev)
+                .map(|(x, y)| (x - y) * (x - y))
+                .sum::<f64>()
+                / 2.0;
+            let effort = a.iter().map(|x| x * x).sum::<f64>() / 2.0;
+            assert_eq!(t.phi_d.to_bits(), change.to_bits());
+            assert_eq!(t.phi_r.to_bits(), effort.to_bits());
+        }
     }
 }
