@@ -246,7 +246,13 @@ fn wrapping_path(
     row: &mut [f64],
 ) -> f64 {
     // A straight segment from (a, on body ab) to (b, on bb): its length, and its forces.
-    let mut segment = |a: &Vector3<f64>, ab: BodyId, b: &Vector3<f64>, bb: BodyId| {
+    #[inline(always)]
+    fn segment(
+        (model, force_map): (&Model, &crate::coords::ForceMap),
+        row: &mut [f64],
+        (a, ab): (&Vector3<f64>, BodyId),
+        (b, bb): (&Vector3<f64>, BodyId),
+    ) -> f64 {
         let d = b - a;
         let n = d.norm();
         // A segment between two points of one rigid body pulls that body against itself: its
@@ -258,7 +264,8 @@ fn wrapping_path(
         force_map.add(model, bb, b, &u, row);
         force_map.add(model, ab, a, &(-u), row);
         n
-    };
+    }
+    let maps = (model, force_map);
     let elems = model.muscles.path_of(m);
     let mut length = 0.0;
     // The last point so far (the first point of the next straight segment), and the world
@@ -271,7 +278,7 @@ fn wrapping_path(
             PathElement::Point { body, local } => {
                 let position = ahead.take().unwrap_or_else(|| poses[body.0].point(&local));
                 if let Some((a, ab)) = last {
-                    length += segment(&a, ab, &position, body);
+                    length += segment(maps, row, (&a, ab), (&position, body));
                 }
                 last = Some((position, body));
             }
@@ -285,7 +292,7 @@ fn wrapping_path(
                 ahead = Some(next);
                 let ws = &model.wraps[surface.0];
                 if let Some(w) = frames[surface.0].wrap(ws, side.as_ref(), &prev, &next) {
-                    length += segment(&prev, pb, &w.t1, ws.body) + w.arc_length;
+                    length += segment(maps, row, (&prev, pb), (&w.t1, ws.body)) + w.arc_length;
                     last = Some((w.t2, ws.body));
                 }
             }
