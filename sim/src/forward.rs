@@ -120,23 +120,19 @@ fn path_stage<const SPEEDS: bool>(model: &Model, data: &mut Data) {
         let row = &mut length_jacobian[m * nv..(m + 1) * nv];
         // Outside its reach the row is zero for good (never written).
         for_blocks(reach, |b| row[b..b + 6].fill(0.0));
-        let out = &mut path_scratch[..end - start];
-        if points_only[m] {
-            muscle_length[m] = straight_path(
+        muscle_length[m] = if points_only[m] {
+            let out = &mut path_scratch[..end - start];
+            straight_path(
                 model,
                 poses,
                 force_map,
                 &straight_points[start..end],
                 out,
                 row,
-            );
-            touched[m] = touched_blocks(reach, row);
-            if SPEEDS {
-                muscle_velocity[m] = row_speed(row, touched[m], &qdot);
-            }
-            continue;
-        }
-        muscle_length[m] = wrapping_path(model, poses, force_map, wrap_frames, m, row);
+            )
+        } else {
+            wrapping_path(model, poses, force_map, wrap_frames, m, row)
+        };
         touched[m] = touched_blocks(reach, row);
         if SPEEDS {
             muscle_velocity[m] = row_speed(row, touched[m], &qdot);

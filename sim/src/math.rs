@@ -95,13 +95,9 @@ mod tests {
     /// for bit (signed zeros compare equal), also when `m` is itself a skew matrix.
     #[test]
     fn skew_products_are_the_general_products() {
-        let mut x = 0x9e37_79b9_7f4a_7c15u64;
-        let mut draw = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(19);
+        let mut draw = || rng.random_range(-1.0..1.0);
         for trial in 0..2000 {
             let a = Vector3::new(draw(), draw() * 1e-3, draw() * 50.0);
             let m = if trial % 4 == 0 {

@@ -116,16 +116,11 @@ mod tests {
     /// is summed in index order), for excitations of 210 fascicles.
     #[test]
     fn one_pass_gives_the_sums_of_two() {
-        let mut x = 0x2545_f491_4f6c_dd1du64;
-        let mut draw = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64
-        };
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
         for _ in 0..50 {
-            let a: Vec<f64> = (0..210).map(|_| draw()).collect();
-            let prev: Vec<f64> = (0..210).map(|_| draw()).collect();
+            let a: Vec<f64> = (0..210).map(|_| rng.random::<f64>()).collect();
+            let prev: Vec<f64> = (0..210).map(|_| rng.random::<f64>()).collect();
             let t = RewardTerms::new(0.1, 0.5, &a, &prev, 0.0);
             let change = a
                 .iter()
