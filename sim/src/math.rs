@@ -31,14 +31,8 @@ pub fn mul_diagonal(m: &Matrix3<f64>, d: &Vector3<f64>) -> Matrix3<f64> {
 /// `m * skew(a)` in the same way as [`skew_mul`]: row i is `m_i x a` (`m_i` row i of `m`).
 #[inline]
 pub fn mul_skew(m: &Matrix3<f64>, a: &Vector3<f64>) -> Matrix3<f64> {
-    let row = |i: usize| {
-        let (x, y, z) = (m[(i, 0)], m[(i, 1)], m[(i, 2)]);
-        [y * a.z - z * a.y, z * a.x - x * a.z, x * a.y - y * a.x]
-    };
-    let (r0, r1, r2) = (row(0), row(1), row(2));
-    Matrix3::new(
-        r0[0], r0[1], r0[2], r1[0], r1[1], r1[2], r2[0], r2[1], r2[2],
-    )
+    let a = a.transpose();
+    Matrix3::from_rows(&[m.row(0).cross(&a), m.row(1).cross(&a), m.row(2).cross(&a)])
 }
 
 /// Quaternion from (w, x, y, z), normalized. Returns `None` for a zero or non-finite quaternion.
